@@ -1,0 +1,130 @@
+"""Speed of the simulated task on one core: raw ``mj_step``, the dm_control env, the TorchRL
+env with its transforms (unbatched and batched), and torchrl's ``DMControlWrapper`` for
+comparison. All loops replay the same recorded action sequence of the scripted expert on
+the default 6 µm task, so every loop simulates the same contacts.
+
+    python benchmarks/env_speed.py [--steps 3000] [--batch 1 8 32]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import mujoco  # noqa: E402
+import torch  # noqa: E402
+from torchrl.envs import DMControlWrapper  # noqa: E402
+
+from peg_torchrl.envs import ScriptedExpert, TaskConfig, load, make_env  # noqa: E402
+
+
+def record_actions(seed: int, steps: int) -> list[int]:
+    """The expert's actions on one long episode (time limit lifted), repeated to ``steps``."""
+    env = load(seed=seed, time_limit_s=1e6)
+    expert = ScriptedExpert()
+    ts = env.reset()
+    actions = []
+    while len(actions) < steps:
+        a = expert.act(ts)
+        actions.append(a)
+        ts = env.step(a)
+        if env.task.success:
+            ts = env.reset()
+            expert.reset()
+    return actions
+
+
+def time_loop(fn, steps: int) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return steps / (time.perf_counter() - t0)
+
+
+def bench_mj_step(actions, seed) -> float:
+    env = load(seed=seed, time_limit_s=1e6)
+    env.reset()
+    physics, task = env.physics, env.task
+    model, data = physics.model.ptr, physics.data.ptr
+    n_sub = int(round(0.01 / model.opt.timestep))
+    # Precompute the commanded wrenches: only mj_step (and a reset on success) is timed.
+    wrenches = [task.wrench_mapping(a, task.random) for a in actions]
+    tip = physics._tip_id
+    bottom = -1e-3 * (task.config.geometry.hole_depth_mm - task.config.episode.success_tolerance_mm)
+
+    def run():
+        for w in wrenches:
+            physics.set_wrench_command(w)
+            mujoco.mj_step(model, data, n_sub)
+            if data.site_xpos[tip, 2] <= bottom:
+                env.reset()
+    return time_loop(run, len(actions))
+
+
+def bench_dm_control(actions, seed) -> float:
+    env = load(seed=seed, time_limit_s=1e6)
+    env.reset()
+
+    def run():
+        for a in actions:
+            env.step(a)
+            if env.task.success:
+                env.reset()
+    return time_loop(run, len(actions))
+
+
+def bench_torchrl(actions, seed, batch, transforms=True, wrapper=False) -> float:
+    if wrapper:
+        env = DMControlWrapper(load(seed=seed, time_limit_s=1e6))
+        from peg_torchrl.envs import make_transforms
+        from torchrl.envs import TransformedEnv
+
+        if transforms:
+            env = TransformedEnv(env, make_transforms())
+    else:
+        env = make_env(seed=seed, num_envs=None if batch == 1 else batch, time_limit_s=1e6,
+                       transforms=transforms)
+    td = env.reset()
+    eye = torch.eye(4, dtype=torch.int64)
+    shape = env.action_spec.shape
+    one_hots = [eye[a].expand(shape).clone() for a in actions[: len(actions) // batch]]
+
+    def run():
+        nonlocal td
+        for a in one_hots:
+            td["action"] = a
+            td, td_next = env.step_and_maybe_reset(td)
+            td = td_next
+    return time_loop(run, len(one_hots)) * batch
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 32])
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    cfg = TaskConfig()
+    actions = record_actions(args.seed, args.steps)
+    rows = [("raw mj_step x %d substeps" % cfg.n_substeps, bench_mj_step(actions, args.seed))]
+    dm = bench_dm_control(actions, args.seed)
+    rows.append(("dm_control Environment.step", dm))
+    rows.append(("torchrl DMControlWrapper, no transforms", bench_torchrl(actions, args.seed, 1, False, True)))
+    rows.append(("torchrl DMControlWrapper + transforms", bench_torchrl(actions, args.seed, 1, True, True)))
+    for b in args.batch:
+        rows.append((f"PegInHoleEnv num_envs={b}, no transforms", bench_torchrl(actions, args.seed, b, False)))
+        rows.append((f"PegInHoleEnv num_envs={b} + transforms", bench_torchrl(actions, args.seed, b, True)))
+    print(f"timestep {cfg.contact.timestep_s * 1e3:.3f} ms ({cfg.n_substeps} substeps per 10 ms step), "
+          f"{args.steps} steps of the scripted expert on the 6 um task, one thread")
+    print(f"{'loop':48s} {'steps/s':>9s} {'x real time':>12s} {'vs dm_control':>14s}")
+    for name, rate in rows:
+        print(f"{name:48s} {rate:9.0f} {rate * 0.01:12.1f} {rate / dm:14.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,219 @@
+"""Physics fidelity of the simulated task: penetration, plain-push jams, expert success.
+
+For each clearance x tilt range x timestep cell it runs, on the same seeded starts, plain
+pushing (always action 1) and the ``ScriptedExpert``, and prints the maximum contact
+penetration, push success and jam rates, expert success and insertion time (median and
+p90, failures counted at the 30 s limit). A second table varies friction, rotational
+stiffness and wiggle amplitude at 6 µm and the default tilt.
+
+    python benchmarks/fidelity.py            # full grid (about an hour on 2 cores)
+    python benchmarks/fidelity.py --quick    # a few starts per cell, for development
+    python benchmarks/fidelity.py --only grid --workers 16 --json outputs/fidelity.json
+
+Halving the timestep keeps the contact time constant (``contact.timeconst_s``) fixed, so
+the dt/2 column tests the integration, not a stiffer contact.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from peg_torchrl.envs import ScriptedExpert, TaskConfig, load
+from peg_torchrl.envs.actions import PegAction
+from peg_torchrl.evaluation import wilson_interval
+
+CLEARANCES_UM = (6.0, 10.0, 25.0, 50.0)
+TILTS_DEG = (0.5, 1.0, 1.5, 2.0)
+#: A failed episode whose tip moved less than this in its last second is a jam, mm.
+JAM_PROGRESS_MM = 0.02
+
+
+@dataclass(frozen=True)
+class Job:
+    cell: tuple
+    overrides: tuple  # sorted (key, value) pairs for load()
+    seed: int
+    policy: str
+
+
+def run_job(job: Job) -> dict:
+    env = load(seed=job.seed, **dict(job.overrides))
+    expert = ScriptedExpert()
+    ts = env.reset()
+    z = [ts.observation["pose"][2]]
+    pen = 0.0
+    while not ts.last():
+        action = PegAction.PUSH if job.policy == "push" else expert.act(ts)
+        ts = env.step(action)
+        z.append(ts.observation["pose"][2])
+        pen = max(pen, float(ts.observation["penetration_um"][0]))
+    task = env.task
+    steps = len(z) - 1
+    last_s = min(100, steps)
+    creep_window = min(1000, steps)
+    failed = not task.success
+    jam = failed and (z[-1 - last_s] - z[-1]) < JAM_PROGRESS_MM
+    return {
+        "cell": job.cell,
+        "policy": job.policy,
+        "seed": job.seed,
+        "success": bool(task.success),
+        "time_s": task.insertion_time_s if task.success else steps * 0.01,
+        "jam": bool(jam),
+        "jam_depth_mm": float(-z[-1]) if jam else None,
+        "creep_um_per_s": float((z[-1 - creep_window] - z[-1]) * 1e3 / (creep_window * 0.01))
+        if jam else None,
+        "penetration_um": pen,
+        "physics_error": bool(task.physics_error),
+    }
+
+
+def summarize(rows: list[dict]) -> dict:
+    n = len(rows)
+    wins = sum(r["success"] for r in rows)
+    times = np.array([r["time_s"] for r in rows])
+    jams = [r for r in rows if r["jam"]]
+    lo, hi = wilson_interval(wins, n)
+    return {
+        "n": n,
+        "success": wins / n,
+        "success_ci95": (lo, hi),
+        "jam": len(jams) / n,
+        "time_median_s": float(np.median(times)),
+        "time_p90_s": float(np.percentile(times, 90)),
+        "penetration_max_um": max(r["penetration_um"] for r in rows),
+        "physics_errors": sum(r["physics_error"] for r in rows),
+        "jam_depth_mm": (float(np.min([r["jam_depth_mm"] for r in jams])),
+                         float(np.max([r["jam_depth_mm"] for r in jams]))) if jams else None,
+        "creep_um_per_s_median": float(np.median([r["creep_um_per_s"] for r in jams]))
+        if jams else None,
+    }
+
+
+def grid_jobs(n_default: int, n_other: int, default_tilt: float) -> list[Job]:
+    base = TaskConfig()
+    dt = base.contact.timestep_s
+    jobs = []
+    for c, tilt, step in itertools.product(CLEARANCES_UM, TILTS_DEG, (dt, dt / 2)):
+        n = n_default if (c == 6.0 and math.isclose(tilt, default_tilt)) else n_other
+        cell = ("grid", c, tilt, step)
+        overrides = tuple(sorted(dict(clearance_um=c, tilt_range_deg=tilt, timestep_s=step).items()))
+        for seed, policy in itertools.product(range(n), ("push", "expert")):
+            jobs.append(Job(cell, overrides, seed, policy))
+    return jobs
+
+
+SENSITIVITY = {
+    "friction": (0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.1),
+    "rotational_stiffness_nm_per_rad": (0.5, 1.0, 2.0),
+    "wiggle_torque_std_nm": (0.01, 0.02, 0.04),
+}
+
+
+def sensitivity_jobs(n: int) -> list[Job]:
+    jobs = []
+    for key, values in SENSITIVITY.items():
+        for value in values:
+            cell = ("sensitivity", key, value)
+            overrides = ((key, value),)
+            for seed, policy in itertools.product(range(n), ("push", "expert")):
+                jobs.append(Job(cell, overrides, seed, policy))
+    return jobs
+
+
+def fmt_cell(stats: dict, policy: str) -> str:
+    s = stats[policy]
+    if policy == "push":
+        return f"{s['success'] * 100:5.1f} / {s['jam'] * 100:5.1f}"
+    return f"{s['success'] * 100:5.1f} ({s['time_median_s']:.1f}/{s['time_p90_s']:.1f})"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="few starts per cell")
+    parser.add_argument("--only", choices=("grid", "sensitivity"), default=None)
+    parser.add_argument("--workers", type=int, default=os.cpu_count())
+    parser.add_argument("--starts", type=int, default=None, help="starts in every cell (overrides)")
+    parser.add_argument("--json", default=None, help="also write all rows and stats here")
+    args = parser.parse_args(argv)
+
+    default_tilt = TaskConfig().start.tilt_range_deg
+    n_default, n_other, n_sens = (10, 4, 6) if args.quick else (100, 30, 30)
+    if args.starts is not None:
+        n_default = n_other = n_sens = args.starts
+    jobs = []
+    if args.only in (None, "grid"):
+        jobs += grid_jobs(n_default, n_other, default_tilt)
+    if args.only in (None, "sensitivity"):
+        jobs += sensitivity_jobs(n_sens)
+    # Longest first keeps the pool busy to the end.
+    jobs.sort(key=lambda j: (j.policy != "push", dict(j.overrides).get("clearance_um", 6.0)))
+    start = time.time()
+    rows = []
+    with mp.get_context("fork").Pool(args.workers) as pool:
+        for i, row in enumerate(pool.imap_unordered(run_job, jobs, chunksize=1), 1):
+            rows.append(row)
+            if i % 50 == 0 or i == len(jobs):
+                print(f"  {i}/{len(jobs)} episodes, {time.time() - start:.0f} s", file=sys.stderr)
+
+    stats: dict = {}
+    for row in rows:
+        stats.setdefault(row["cell"], {}).setdefault(row["policy"], []).append(row)
+    stats = {cell: {p: summarize(r) for p, r in by.items()} for cell, by in stats.items()}
+
+    base = TaskConfig()
+    print(f"\nFidelity of the simulated task (defaults: friction {base.contact.friction}, "
+          f"k_rot {base.controller.rotational_stiffness_nm_per_rad} N*m/rad, wiggle std "
+          f"{base.actions.wiggle_torque_std_nm} N*m, timeconst {base.contact.timeconst_s} s, "
+          f"x/y +-{base.start.xy_range_mm} mm, limit {base.episode.time_limit_s} s)")
+    grid = {k: v for k, v in stats.items() if k[0] == "grid"}
+    if grid:
+        print("\nclearance tilt  dt_ms   n | pen_max_um | push succ/jam % | expert succ % (median/p90 s)"
+              " | push jam depth mm | creep um/s")
+        for cell in sorted(grid):
+            _, c, tilt, step = cell
+            s = grid[cell]
+            depth = s["push"]["jam_depth_mm"]
+            creep = s["push"]["creep_um_per_s_median"]
+            pen = max(s["push"]["penetration_max_um"], s["expert"]["penetration_max_um"])
+            print(f"{c:6.0f} um {tilt:4.1f}  {step * 1e3:5.3f} {s['push']['n']:4d} | {pen:10.2f} | "
+                  f"{fmt_cell(s, 'push'):>15} | {fmt_cell(s, 'expert'):>24} | "
+                  f"{'-' if depth is None else f'{depth[0]:.2f}-{depth[1]:.2f}':>17} | "
+                  f"{'-' if creep is None else f'{creep:.2f}'}")
+        print("\nhalving dt, change of success rate (points): push / expert")
+        for c, tilt in itertools.product(CLEARANCES_UM, TILTS_DEG):
+            pair = [k for k in grid if k[1] == c and k[2] == tilt]
+            if len(pair) == 2:
+                a, b = sorted(pair, key=lambda k: -k[3])
+                d = [100 * (grid[b][p]["success"] - grid[a][p]["success"]) for p in ("push", "expert")]
+                print(f"{c:6.0f} um {tilt:4.1f}: {d[0]:+6.1f} / {d[1]:+6.1f}")
+    sens = {k: v for k, v in stats.items() if k[0] == "sensitivity"}
+    if sens:
+        print(f"\nsensitivity at 6 um, +-{default_tilt} deg | n | push succ/jam % | "
+              "expert succ % (median/p90 s) | pen_max_um")
+        for cell in sorted(sens):
+            _, key, value = cell
+            s = sens[cell]
+            lo, hi = s["expert"]["success_ci95"]
+            pen = max(s["push"]["penetration_max_um"], s["expert"]["penetration_max_um"])
+            print(f"{key} = {value:<6} | {s['push']['n']} | {fmt_cell(s, 'push'):>15} | "
+                  f"{fmt_cell(s, 'expert'):>24} [CI {lo * 100:.0f}-{hi * 100:.0f}] | {pen:.2f}")
+    print(f"\n{len(rows)} episodes in {time.time() - start:.0f} s with {args.workers} workers")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"rows": rows, "stats": {str(k): v for k, v in stats.items()}}, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,230 @@
+"""MJCF of the peg, its compliant wrist and the hole, generated from a :class:`TaskConfig`.
+
+The hole is built from primitive boxes only (meshes collide as convex hulls and would
+fill the bore): four walls (square) or a polygon of tangent boxes (round), a chamfer of
+tilted boxes, top plates and a bottom. The peg hangs from six joints (3 slides, 3 hinges)
+whose common rotation centre is the compliance centre; each joint carries a spring-damper
+actuator (``ctrl`` = target) and a motor (``ctrl`` = commanded force/torque), so the
+impedance law runs inside every ``mj_step``.
+
+Lengths in the MJCF are metres; the helpers here take millimetres.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from dm_control import mjcf
+
+from peg_torchrl.envs.config import TaskConfig
+
+MM = 1e-3
+#: Joint names in actuator order: x, y, z slides then roll, pitch, yaw hinges.
+JOINTS = ("slide_x", "slide_y", "slide_z", "hinge_x", "hinge_y", "hinge_z")
+HOLE_PREFIX = "hole_"
+
+
+def build_mjcf(config: TaskConfig) -> mjcf.RootElement:
+    """Return the MJCF model for ``config`` (not yet compiled)."""
+    g, c = config.geometry, config.contact
+    root = mjcf.RootElement(model="peg_in_hole")
+    root.compiler.angle = "radian"
+    opt = root.option
+    opt.timestep = c.timestep_s
+    opt.integrator = c.integrator
+    opt.solver = "Newton"
+    opt.iterations = c.solver_iterations
+    opt.tolerance = c.solver_tolerance
+    # Convex (cylinder) collisions: the default 1e-6 m tolerance exceeds the micrometre
+    # penetrations here and returns wrong normals.
+    opt.ccd_tolerance = 1e-9
+    opt.ccd_iterations = 50
+    opt.cone = "elliptic"
+    opt.impratio = c.impratio
+    opt.gravity = [0.0, 0.0, 0.0]  # the robot compensates the peg weight
+    root.size.memory = "4M"
+
+    friction = [c.friction, c.torsional_friction, 0.0]
+    solref = [c.effective_timeconst_s, c.dampratio]
+    root.default.geom.set_attributes(
+        friction=friction, solref=solref, solimp=list(c.solimp), margin=0.0, gap=0.0,
+        condim=4 if c.torsional_friction > 0 else 3,
+    )
+
+    root.asset.add("texture", name="grid", type="2d", builtin="checker", width=256, height=256,
+                   rgb1=[0.25, 0.27, 0.3], rgb2=[0.3, 0.32, 0.35])
+    root.asset.add("material", name="grid", texture="grid", texrepeat=[8, 8])
+    root.asset.add("material", name="steel", rgba=[0.62, 0.64, 0.68, 1.0], specular=0.6)
+    root.asset.add("material", name="block", rgba=[0.45, 0.5, 0.58, 1.0])
+    root.visual.headlight.ambient = [0.4, 0.4, 0.4]
+    root.worldbody.add("light", pos=[0, -0.1, 0.3], dir=[0, 0.3, -1])
+    root.worldbody.add("geom", name="floor", type="plane", size=[0.2, 0.2, 0.01],
+                       pos=[0, 0, -(g.hole_depth_mm + 15.0) * MM], material="grid",
+                       contype=0, conaffinity=0)
+    root.worldbody.add("camera", name="closeup", pos=[0.0, -0.07, 0.035],
+                       xyaxes=[1, 0, 0, 0, 0.45, 0.9])
+    root.worldbody.add("camera", name="overview", pos=[0.0, -0.18, 0.12],
+                       xyaxes=[1, 0, 0, 0, 0.55, 0.83])
+
+    if g.hole_shape == "square":
+        _add_square_hole(root.worldbody, config)
+    else:
+        _add_round_hole(root.worldbody, config)
+    _add_peg(root, config)
+    return root
+
+
+def _box(parent, name, center_mm, half_mm, euler=None):
+    kwargs = dict(name=HOLE_PREFIX + name, type="box", material="block",
+                  pos=[v * MM for v in center_mm], size=[v * MM for v in half_mm])
+    if euler is not None:
+        kwargs["euler"] = list(euler)
+    parent.add("geom", **kwargs)
+
+
+def _add_square_hole(body, config: TaskConfig) -> None:
+    g = config.geometry
+    hw = 0.5 * g.hole_width_mm          # half width of the bore
+    ch = g.chamfer_mm
+    outer = hw + ch + g.block_margin_mm  # half width of the block
+    depth = g.hole_depth_mm
+    bore_top = -ch                       # walls end where the chamfer starts
+    wall_h = 0.5 * (depth + bore_top)    # half height of the bore walls
+    wall_z = 0.5 * (-depth + bore_top)
+    side = 0.5 * (outer - hw)            # half thickness of a wall slab
+    for sign, axis in ((1, "xp"), (-1, "xn")):
+        _box(body, f"wall_{axis}", (sign * (hw + side), 0, wall_z), (side, outer, wall_h))
+    for sign, axis in ((1, "yp"), (-1, "yn")):
+        _box(body, f"wall_{axis}", (0, sign * (hw + side), wall_z), (hw, side, wall_h))
+    bottom_h = 2.5
+    _box(body, "bottom", (0, 0, -depth - bottom_h), (outer, outer, bottom_h))
+    if ch <= 0:
+        return
+    # Top plates around the chamfer, from z = -ch to z = 0.
+    top_side = 0.5 * (outer - hw - ch)
+    for sign, axis in ((1, "xp"), (-1, "xn")):
+        _box(body, f"top_{axis}", (sign * (hw + ch + top_side), 0, -0.5 * ch),
+             (top_side, outer, 0.5 * ch))
+    for sign, axis in ((1, "yp"), (-1, "yn")):
+        _box(body, f"top_{axis}", (0, sign * (hw + ch + top_side), -0.5 * ch),
+             (hw + ch, top_side, 0.5 * ch))
+    # 45° chamfer: boxes whose inner face is the slope from (hw + LEDGE, -ch) to
+    # (hw + ch, 0). The LEDGE keeps the chamfer's lower edge off the bore's top edge: two
+    # coincident box edges there give doubled contacts and, for convex (cylinder)
+    # collisions, flipped normals that glue the peg to the wall.
+    slope = _slope_box(hw, ch)
+    span = hw + ch
+    (rad, cz), half, angle = slope
+    _box(body, "chamfer_xp", (rad, 0, cz), (half[0], span, half[1]), (0, -angle, 0))
+    _box(body, "chamfer_xn", (-rad, 0, cz), (half[0], span, half[1]), (0, angle, 0))
+    _box(body, "chamfer_yp", (0, rad, cz), (span, half[0], half[1]), (angle, 0, 0))
+    _box(body, "chamfer_yn", (0, -rad, cz), (span, half[0], half[1]), (-angle, 0, 0))
+
+
+#: Width of the flat ring between the bore and the chamfer, mm (2 µm).
+LEDGE_MM = 0.002
+
+
+def _slope_box(bore: float, ch: float):
+    """Centre (radial, z), half sizes (along slope, thickness) and tilt of a chamfer box
+    whose inner face runs from (bore + LEDGE_MM, -ch) to (bore + ch, 0), in mm/rad."""
+    r1, z1, r2, z2 = bore + LEDGE_MM, -ch, bore + ch, 0.0
+    angle = math.atan2(z2 - z1, r2 - r1)
+    half_len = 0.5 * math.hypot(r2 - r1, z2 - z1)
+    thick = 0.5 * ch
+    # centre: slope midpoint, pushed half a thickness along the outward-down normal
+    rad = 0.5 * (r1 + r2) + thick * math.sin(angle)
+    z = 0.5 * (z1 + z2) - thick * math.cos(angle)
+    return (rad, z), (half_len, thick), angle
+
+
+def _add_round_hole(body, config: TaskConfig) -> None:
+    """Polygon of ``round_segments`` tangent boxes whose inscribed circle is the bore."""
+    g = config.geometry
+    r = 0.5 * g.hole_width_mm
+    n = g.round_segments
+    ch = g.chamfer_mm
+    depth = g.hole_depth_mm
+    thick = 0.5 * g.block_margin_mm
+    half_face = r * math.tan(math.pi / n) * 1.02
+    wall_h = 0.5 * (depth - ch)
+    wall_z = 0.5 * (-depth - ch)
+    for k in range(n):
+        a = 2 * math.pi * k / n
+        ca, sa = math.cos(a), math.sin(a)
+        d = r + thick
+        body.add("geom", name=f"{HOLE_PREFIX}wall_{k}", type="box", material="block",
+                 pos=[d * ca * MM, d * sa * MM, wall_z * MM],
+                 size=[thick * MM, half_face * MM, wall_h * MM],
+                 euler=[0, 0, a])
+        if ch > 0:
+            # The slope's outer end is wider than the bore face: widen it accordingly.
+            face = (r + ch) * math.tan(math.pi / n) * 1.02
+            (rad, z), (half_len, c_thick), angle = _slope_box(r, ch)
+            body.add("geom", name=f"{HOLE_PREFIX}chamfer_{k}", type="box", material="block",
+                     pos=[rad * ca * MM, rad * sa * MM, z * MM],
+                     size=[half_len * MM, face * MM, c_thick * MM],
+                     quat=_quat_z_then_y(a, -angle))
+            tr = r + ch + thick
+            body.add("geom", name=f"{HOLE_PREFIX}top_{k}", type="box", material="block",
+                     pos=[tr * ca * MM, tr * sa * MM, -0.5 * ch * MM],
+                     size=[thick * MM, (r + ch + 2 * thick) * math.tan(math.pi / n) * 1.02 * MM,
+                           0.5 * ch * MM],
+                     euler=[0, 0, a])
+    outer = r + ch + 2 * thick
+    body.add("geom", name=f"{HOLE_PREFIX}bottom", type="box", material="block",
+             pos=[0, 0, (-depth - 2.5) * MM], size=[outer * MM, outer * MM, 2.5 * MM])
+
+
+def _quat_z_then_y(yaw: float, pitch: float) -> list[float]:
+    """Quaternion of a rotation by ``yaw`` about z followed by ``pitch`` about the new y."""
+    qz = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
+    qy = np.array([math.cos(pitch / 2), 0, math.sin(pitch / 2), 0])
+    w1, x1, y1, z1 = qz
+    w2, x2, y2, z2 = qy
+    return [
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ]
+
+
+def _add_peg(root: mjcf.RootElement, config: TaskConfig) -> None:
+    g, k = config.geometry, config.controller
+    half_w = 0.5 * g.peg_width_mm * MM
+    half_l = 0.5 * g.peg_length_mm * MM
+    # The wrist body carries the six compliant joints; its origin is the peg tip, so
+    # qpos = 0 puts the tip at the hole's top centre. The peg is welded to it (a child
+    # body without joints): the force/torque sensor between them reads the tool load.
+    wrist = root.worldbody.add("body", name="wrist", pos=[0, 0, 0])
+    wrist.add("inertial", pos=[0, 0, 2 * half_l], mass=0.01, diaginertia=[1e-7, 1e-7, 1e-7])
+    centre = [0, 0, k.compliance_offset_mm * MM]
+    armature = [k.translational_inertia_kg] * 3 + [k.rotational_inertia_kgm2] * 3
+    axes = ([1, 0, 0], [0, 1, 0], [0, 0, 1]) * 2
+    for name, axis, arm in zip(JOINTS, axes, armature):
+        wrist.add("joint", name=name, type="slide" if name.startswith("slide") else "hinge",
+                  axis=axis, pos=centre, armature=arm, damping=0.0, limited=False)
+    peg = wrist.add("body", name="peg", pos=[0, 0, 0])
+    if g.hole_shape == "square":
+        peg.add("geom", name="peg", type="box", pos=[0, 0, half_l],
+                size=[half_w, half_w, half_l], material="steel", density=7850)
+    else:
+        peg.add("geom", name="peg", type="cylinder", pos=[0, 0, half_l],
+                size=[half_w, half_l], material="steel", density=7850)
+    peg.add("site", name="tip", pos=[0, 0, 0], size=[0.4 * MM], rgba=[1, 0.2, 0.2, 1])
+    peg.add("site", name="wrist", pos=[0, 0, 2 * half_l], size=[1 * MM], rgba=[0.2, 0.8, 0.2, 1])
+    root.sensor.add("force", name="wrist_force", site="wrist")
+    root.sensor.add("torque", name="wrist_torque", site="wrist")
+
+    kp = [k.lateral_stiffness_n_per_m] * 2 + [0.0] + [k.rotational_stiffness_nm_per_rad] * 3
+    kv = [k.lateral_damping] * 2 + [k.z_damping_ns_per_m] + [k.rotational_damping] * 3
+    for name, p, v in zip(JOINTS, kp, kv):
+        # biastype must be affine: the default "none" turns the spring into a constant force.
+        root.actuator.add("general", name=f"impedance_{name}", joint=name, gaintype="fixed",
+                          biastype="affine", gainprm=[p], biasprm=[0.0, -p, -v],
+                          ctrllimited=False)
+    for name in JOINTS:
+        root.actuator.add("motor", name=f"wrench_{name}", joint=name, gear=[1.0],
+                          ctrllimited=False)

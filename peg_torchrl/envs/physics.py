@@ -1,0 +1,104 @@
+"""``PegInHolePhysics``: named accessors in task units (mm, deg, N, N·m, µm)."""
+
+from __future__ import annotations
+
+import numpy as np
+from dm_control import mujoco
+from mujoco import mjtWarning
+
+from peg_torchrl.envs.model import JOINTS
+
+_FAILURE_WARNINGS = np.array(
+    [int(mjtWarning.mjWARN_BADQACC), int(mjtWarning.mjWARN_BADQPOS), int(mjtWarning.mjWARN_BADQVEL)]
+)
+
+
+class PegInHolePhysics(mujoco.Physics):
+    """Physics of the peg-in-hole task.
+
+    The hole frame is the world frame: its top surface is z = 0 and its axis is z, so the
+    tip's z is negative once the peg is in. Solver warnings do not raise: the task reads
+    :meth:`solver_failed` after each control step and ends the episode with a flag.
+    """
+
+    def _reload_from_data(self, data):
+        super()._reload_from_data(data)
+        model = self.model.ptr
+        self._tip_id = model.site("tip").id
+        self._wrist_force_adr = model.sensor("wrist_force").adr[0]
+        self._wrist_torque_adr = model.sensor("wrist_torque").adr[0]
+        self._qpos_adr = np.array([model.joint(j).qposadr[0] for j in JOINTS])
+        self._target_ctrl = np.array([model.actuator(f"impedance_{j}").id for j in JOINTS])
+        self._wrench_ctrl = np.array([model.actuator(f"wrench_{j}").id for j in JOINTS])
+        self._warnings_cause_exception = False
+        self._warning_count = np.zeros(len(_FAILURE_WARNINGS), dtype=np.int64)
+
+    # --- pose -----------------------------------------------------------------------
+    def tip_position_mm(self) -> np.ndarray:
+        """Peg tip (bottom face centre) in the hole frame, mm."""
+        return 1e3 * self.data.ptr.site_xpos[self._tip_id]
+
+    def peg_rpy_deg(self) -> np.ndarray:
+        """Roll, pitch, yaw of the peg relative to the hole (R = Rz·Ry·Rx), degrees."""
+        r = self.data.ptr.site_xmat[self._tip_id]
+        roll = np.arctan2(r[7], r[8])
+        pitch = np.arcsin(np.clip(-r[6], -1.0, 1.0))
+        yaw = np.arctan2(r[3], r[0])
+        return np.degrees(np.array([roll, pitch, yaw]))
+
+    def peg_pose(self) -> np.ndarray:
+        """[x, y, z (mm), roll, pitch, yaw (deg)] of the tip in the hole frame."""
+        return np.concatenate([self.tip_position_mm(), self.peg_rpy_deg()])
+
+    def insertion_depth_mm(self) -> float:
+        """How far the tip is below the hole's top surface, mm (0 while above)."""
+        return max(0.0, -1e3 * float(self.data.ptr.site_xpos[self._tip_id, 2]))
+
+    # --- wrench ---------------------------------------------------------------------
+    def wrist_wrench(self) -> np.ndarray:
+        """[Fx, Fy, Fz (N), Mx, My, Mz (N·m)] at the wrist sensor, in the sensor frame.
+
+        Sign: the load the peg puts on the wrist, as a force/torque sensor reports it;
+        pushing the peg down onto the hole bottom reads Fz > 0.
+        """
+        s = self.data.ptr.sensordata
+        f, t = self._wrist_force_adr, self._wrist_torque_adr
+        return -np.concatenate([s[f:f + 3], s[t:t + 3]])
+
+    def set_wrench_command(self, wrench: np.ndarray) -> None:
+        """Commanded wrench [Fx, Fy, Fz (N), Mx, My, Mz (N·m)] added to the impedance law."""
+        self.data.ptr.ctrl[self._wrench_ctrl] = wrench
+
+    def wrench_command(self) -> np.ndarray:
+        return self.data.ptr.ctrl[self._wrench_ctrl].copy()
+
+    # --- joints and impedance targets -----------------------------------------------
+    def joint_positions(self) -> np.ndarray:
+        """[x, y, z (m), roll, pitch, yaw (rad)] joint coordinates of the compliant wrist."""
+        return self.data.ptr.qpos[self._qpos_adr].copy()
+
+    def set_joint_positions(self, q: np.ndarray) -> None:
+        self.data.ptr.qpos[self._qpos_adr] = q
+
+    def set_impedance_target(self, q: np.ndarray) -> None:
+        """Spring set-points in joint coordinates (the z spring has zero stiffness)."""
+        self.data.ptr.ctrl[self._target_ctrl] = q
+
+    # --- contact health -------------------------------------------------------------
+    def max_penetration_um(self) -> float:
+        """Deepest contact penetration right now, µm (0 without contacts)."""
+        data = self.data.ptr
+        if data.ncon == 0:
+            return 0.0
+        return max(0.0, -1e6 * float(data.contact.dist[: data.ncon].min()))
+
+    def reset_failure_monitor(self) -> None:
+        self._warning_count[:] = self.data.ptr.warning.number[_FAILURE_WARNINGS]
+
+    def solver_failed(self) -> bool:
+        """True if MuJoCo flagged a bad qacc/qpos/qvel since the last check, or the state is
+        not finite (MuJoCo resets the state on such warnings: its values are garbage)."""
+        counts = self.data.ptr.warning.number[_FAILURE_WARNINGS]
+        failed = bool((counts > self._warning_count).any())
+        self._warning_count[:] = counts
+        return failed or not np.isfinite(self.data.ptr.qpos).all()

@@ -1,0 +1,159 @@
+"""The peg-in-hole ``control.Task`` and ``load``, in the style of ``dm_control.suite``."""
+
+from __future__ import annotations
+
+import collections
+from typing import Any, Optional
+
+import numpy as np
+from dm_control.rl import control
+from dm_control.suite import base
+
+from peg_torchrl.envs.actions import WrenchMapping
+from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.model import MM, build_mjcf
+from peg_torchrl.envs.physics import PegInHolePhysics
+
+
+def make_physics(config: TaskConfig) -> PegInHolePhysics:
+    """Compile the MJCF of ``config`` into a :class:`PegInHolePhysics`."""
+    return PegInHolePhysics.from_xml_string(build_mjcf(config).to_xml_string())
+
+
+class PegInsertion(base.Task):
+    """Insert the peg to the bottom of the hole, starting just above it.
+
+    Observations (float64 arrays): ``pose`` [x, y, z (mm), roll, pitch, yaw (deg)] of the
+    tip in the hole frame; ``wrench`` [Fx, Fy, Fz (N), Mx, My, Mz (N·m)] at the wrist
+    sensor; ``depth`` insertion depth (mm); ``commanded_wrench`` the wrench commanded
+    during the last step; ``penetration_um`` the deepest contact penetration (µm);
+    ``physics_error`` 1.0 when the physics failed (the episode then ends, truncated).
+
+    After an episode, :attr:`insertion_time_s` is the time to success (``None`` if none).
+    """
+
+    def __init__(self, config: TaskConfig, random=None):
+        self.config = config
+        self.wrench_mapping = WrenchMapping(config.actions, config.episode.control_timestep_s)
+        g, e = config.geometry, config.episode
+        self._success_z_mm = -(g.hole_depth_mm - e.success_tolerance_mm)
+        self._step_reward = -e.time_cost_per_s * e.control_timestep_s
+        self._dt = e.control_timestep_s
+        self.success = False
+        self.physics_error = False
+        self.penetration_um = 0.0
+        self.insertion_time_s: Optional[float] = None
+        self.start_pose: Optional[np.ndarray] = None
+        self._steps = 0
+        super().__init__(random=random)
+
+    # --- episode ----------------------------------------------------------------------
+    def initialize_episode(self, physics: PegInHolePhysics) -> None:
+        s = self.config.start
+        rnd = self.random
+        x, y = rnd.uniform(-s.xy_range_mm, s.xy_range_mm, size=2)
+        roll, pitch = rnd.uniform(-s.tilt_range_deg, s.tilt_range_deg, size=2)
+        yaw = rnd.uniform(-s.yaw_range_deg, s.yaw_range_deg) if s.yaw_range_deg > 0 else 0.0
+        target_tip = np.array([x, y, s.height_mm]) * MM
+        q = np.concatenate([target_tip, np.radians([roll, pitch, yaw])])
+        # With the rotation centre above the tip, a tilt moves the tip: correct once.
+        for _ in range(2):
+            physics.set_joint_positions(q)
+            physics.forward()
+            q[:3] += target_tip - physics.tip_position_mm() * MM
+        physics.set_joint_positions(q)
+        physics.data.ptr.qvel[:] = 0.0
+        physics.set_impedance_target(q)
+        physics.set_wrench_command(np.zeros(6))
+        physics.forward()
+        physics.reset_failure_monitor()
+        self.wrench_mapping.reset(rnd)
+        self.start_pose = physics.peg_pose()
+        self.success = False
+        self.physics_error = False
+        self.penetration_um = 0.0
+        self.insertion_time_s = None
+        self._steps = 0
+
+    def before_step(self, action, physics: PegInHolePhysics) -> None:
+        physics.set_wrench_command(self.wrench_mapping(action, self.random))
+
+    def after_step(self, physics: PegInHolePhysics) -> None:
+        self._steps += 1
+        self.penetration_um = physics.max_penetration_um()
+        failed = physics.solver_failed()
+        self.physics_error = failed or self.penetration_um > self.config.episode.max_penetration_um
+        self.success = (
+            not self.physics_error
+            and 1e3 * physics.data.ptr.site_xpos[physics._tip_id, 2] <= self._success_z_mm
+        )
+        if self.success:
+            self.insertion_time_s = self._steps * self._dt
+
+    # --- dm_control interface ---------------------------------------------------------
+    def action_spec(self, physics):
+        return self.wrench_mapping.action_spec()
+
+    def get_observation(self, physics: PegInHolePhysics) -> collections.OrderedDict:
+        obs = collections.OrderedDict()
+        obs["pose"] = physics.peg_pose()
+        obs["wrench"] = physics.wrist_wrench()
+        obs["depth"] = np.array([physics.insertion_depth_mm()])
+        obs["commanded_wrench"] = physics.wrench_command()
+        obs["penetration_um"] = np.array([self.penetration_um])
+        obs["physics_error"] = np.array([1.0 if self.physics_error else 0.0])
+        return obs
+
+    def get_reward(self, physics) -> float:
+        return self._step_reward + (self.config.episode.success_bonus if self.success else 0.0)
+
+    def get_termination(self, physics) -> Optional[float]:
+        if self.success:
+            return 0.0
+        if self.physics_error:
+            return 1.0
+        return None
+
+
+def load(
+    clearance_um: Optional[float] = None,
+    seed: Optional[int] = None,
+    *,
+    config: Optional[TaskConfig] = None,
+    environment_kwargs: Optional[dict] = None,
+    **overrides: Any,
+) -> control.Environment:
+    """Return the peg-in-hole task as a ``dm_control`` ``control.Environment``.
+
+    Args:
+        clearance_um: hole width minus peg width, µm (presets 3, 6, 10, 25, 50, 100);
+            ``None`` keeps the config's value (6 µm by default).
+        seed: seed of the task's RNG (start poses and wiggle torques).
+        config: a full :class:`TaskConfig`; ``overrides`` are applied on top of it.
+        environment_kwargs: extra arguments of ``control.Environment``.
+        **overrides: group mappings (``contact={"friction": 0.2}``) or unique field names
+            (``friction=0.2``, ``tilt_range_deg=1.0``) of :class:`TaskConfig`.
+
+    Example:
+        >>> env = load(clearance_um=50.0, seed=0)
+        >>> ts = env.reset()
+        >>> ts.observation["pose"].shape
+        (6,)
+    """
+    if clearance_um is not None:
+        overrides["clearance_um"] = clearance_um
+    config = TaskConfig.from_overrides(base=config, **overrides)
+    physics = make_physics(config)
+    task = PegInsertion(config, random=seed)
+    # legacy_step=False: one mj_step(n) per control step. Observations (poses, contacts,
+    # the acceleration-stage force/torque sensor) then all come from the last substep's
+    # forward pass; the legacy mode's trailing mj_step1 would zero the F/T reading.
+    kwargs = dict(legacy_step=False)
+    kwargs.update(environment_kwargs or {})
+    return control.Environment(
+        physics,
+        task,
+        time_limit=config.episode.time_limit_s,
+        control_timestep=config.episode.control_timestep_s,
+        **kwargs,
+    )

@@ -1,0 +1,234 @@
+"""The peg-in-hole task as a TorchRL environment: :class:`PegInHoleEnv` and ``make_env``.
+
+``PegInHoleEnv`` is an ``EnvBase`` over one or several dm_control environments of the task
+(``num_envs``), stepped in one call so that TorchRL's per-call overhead is shared by the
+batch. It drives each dm_control ``Environment`` through its own ``step``/``reset``, so
+the raw env and the TorchRL env are the same simulation. torchrl's ``DMControlWrapper``
+would work too but costs ~0.8 ms of Python per step for one env (measured in
+``benchmarks/env_speed.py``), more than the physics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Optional
+
+import numpy as np
+import torch
+from dm_control.rl import control
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
+from torchrl.envs import Compose, EnvBase, InitTracker, RewardSum, StepCounter, TransformedEnv
+
+from peg_torchrl.envs.actions import N_ACTIONS
+from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.task import load
+from peg_torchrl.envs.transforms import (
+    DEFAULT_EPS,
+    DEFAULT_HISTORY,
+    DEFAULT_WINDOW,
+    action_history,
+    windowed_layer_norm,
+)
+
+#: Raw observation keys of the task (see :class:`~peg_torchrl.envs.task.PegInsertion`).
+RAW_KEYS = ("pose", "wrench", "depth", "commanded_wrench", "penetration_um", "physics_error")
+
+
+class PegInHoleEnv(EnvBase):
+    """Batched TorchRL env over dm_control peg-in-hole environments.
+
+    Args:
+        config: the task parameters (:class:`TaskConfig`).
+        num_envs: ``None`` for an unbatched env (batch size ``[]``), else the number of
+            independent simulations (batch size ``[num_envs]``).
+        seed: seeds simulation ``i`` with an independent stream of ``SeedSequence(seed)``.
+        device: device of the output tensors.
+
+    Observations are float32 copies of the task's observations (``pose`` mm/deg,
+    ``wrench`` N/N·m, ...); the action is a one-hot of the paper's 4 actions, or the
+    6-vector wrench in ``mode="wrench"``. ``terminated`` on success, ``truncated`` at the
+    time limit or on a physics error.
+    """
+
+    def __init__(self, config: TaskConfig, num_envs: Optional[int] = None,
+                 seed: Optional[int] = None, device: str = "cpu"):
+        if num_envs is not None and (not isinstance(num_envs, int) or num_envs < 1):
+            raise ValueError(f"num_envs={num_envs!r} is invalid: expected None or an int >= 1")
+        batch = torch.Size([] if num_envs is None else [num_envs])
+        super().__init__(device=device, batch_size=batch)
+        self.config = config
+        self._n = 1 if num_envs is None else num_envs
+        self.dm_envs: list[control.Environment] = [load(config=config) for _ in range(self._n)]
+        self._discrete = config.actions.mode == "discrete"
+        first = self.dm_envs[0].reset().observation
+        self._slices, start = {}, 0
+        for key, value in first.items():
+            size = int(np.prod(np.shape(value)))
+            self._slices[key] = (slice(start, start + size), tuple(np.shape(value)))
+            start += size
+        self._width = start
+        self._obs = np.zeros((self._n, start), dtype=np.float32)
+        self._make_spec()
+        self._set_seed(seed)
+
+    # --- specs --------------------------------------------------------------------
+    def _make_spec(self) -> None:
+        b, dev = self.batch_size, self.device
+        self.observation_spec = Composite(
+            {key: Unbounded((*b, *shape), dtype=torch.float32, device=dev)
+             for key, (_, shape) in self._slices.items()},
+            shape=b, device=dev,
+        )
+        if self._discrete:
+            self.action_spec = OneHot(N_ACTIONS, shape=(*b, N_ACTIONS), dtype=torch.int64,
+                                      device=dev)
+        else:
+            low = torch.tensor(self.dm_envs[0].action_spec().minimum, dtype=torch.float32)
+            self.action_spec = Bounded(low.expand(*b, 6), -low.expand(*b, 6),
+                                       shape=(*b, 6), dtype=torch.float32, device=dev)
+        self.reward_spec = Unbounded((*b, 1), dtype=torch.float32, device=dev)
+        done = Categorical(2, shape=(*b, 1), dtype=torch.bool, device=dev)
+        self.done_spec = Composite(done=done, terminated=done.clone(), truncated=done.clone(),
+                                   shape=b, device=dev)
+
+    # --- access to the simulations --------------------------------------------------
+    @property
+    def physics(self):
+        """Physics of the first simulation (``.data`` is its live ``MjData``)."""
+        return self.dm_envs[0].physics
+
+    @property
+    def tasks(self):
+        return [e.task for e in self.dm_envs]
+
+    # --- EnvBase --------------------------------------------------------------------
+    def _set_seed(self, seed: Optional[int]) -> None:
+        streams = np.random.SeedSequence(seed).spawn(self._n)
+        for env, stream in zip(self.dm_envs, streams):
+            env.task._random = np.random.RandomState(np.random.MT19937(stream))
+
+    def _write_obs(self, i: int, observation: dict) -> None:
+        row = self._obs[i]
+        for key, (sl, _) in self._slices.items():
+            row[sl] = np.ravel(observation[key])
+
+    def _obs_td(self) -> dict:
+        obs = torch.from_numpy(self._obs.copy())
+        if not self.batch_size:
+            obs = obs[0]
+        out = {}
+        for key, (sl, shape) in self._slices.items():
+            out[key] = obs[..., sl].reshape(*self.batch_size, *shape)
+        return out
+
+    def _reset(self, tensordict: Optional[TensorDictBase] = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(-1).tolist()
+        for i, env in enumerate(self.dm_envs):
+            if mask is None or mask[i]:
+                self._write_obs(i, env.reset().observation)
+        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        out = self._obs_td()
+        out.update(done=false, terminated=false.clone(), truncated=false.clone())
+        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        if self._discrete:
+            actions = action.reshape(self._n, N_ACTIONS).argmax(-1).tolist()
+        else:
+            actions = action.reshape(self._n, 6).detach().cpu().double().numpy()
+        reward = np.zeros((self._n, 1), dtype=np.float32)
+        status = np.zeros((self._n, 2), dtype=bool)  # terminated, truncated
+        for i, env in enumerate(self.dm_envs):
+            ts = env.step(actions[i])
+            self._write_obs(i, ts.observation)
+            reward[i] = ts.reward
+            if ts.last():
+                status[i, 0 if ts.discount == 0 else 1] = True
+        shape = (*self.batch_size, 1)
+        terminated = torch.from_numpy(status[:, :1].copy()).reshape(shape)
+        truncated = torch.from_numpy(status[:, 1:].copy()).reshape(shape)
+        out = self._obs_td()
+        out.update(
+            reward=torch.from_numpy(reward).reshape(shape),
+            done=terminated | truncated,
+            terminated=terminated,
+            truncated=truncated,
+        )
+        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+
+
+def make_transforms(
+    window: int = DEFAULT_WINDOW,
+    eps: float = DEFAULT_EPS,
+    history: int = DEFAULT_HISTORY,
+    obs_keys: Sequence[str] = ("pose", "wrench"),
+    discrete: bool = True,
+    offline: bool = False,
+) -> Compose:
+    """The transforms :func:`make_env` puts on the raw env.
+
+    Output keys: ``observation`` [window, D] (windowed LayerNorm of ``obs_keys``),
+    ``observation_raw`` [window, D], ``action_history`` [history, 4] (discrete actions
+    only), and online only ``step_count``, ``is_init``, ``episode_reward``.
+
+    ``offline=True`` returns the same windowing for a stored raw trajectory
+    (``[..., time]`` with ``("next", ...)`` entries and ``done`` flags): applied to a raw
+    rollout it reproduces what the env computed online, so demonstrations are stored raw.
+    """
+    transforms = [] if offline else [InitTracker(), StepCounter(), RewardSum()]
+    if discrete and history > 0:
+        transforms.append(action_history(history, offline=offline))
+    transforms.append(windowed_layer_norm(obs_keys, "observation", window, eps, offline=offline))
+    return Compose(*transforms)
+
+
+def make_env(
+    seed: Optional[int] = None,
+    *,
+    clearance_um: Optional[float] = None,
+    task: Optional[TaskConfig | dict] = None,
+    num_envs: Optional[int] = None,
+    window: int = DEFAULT_WINDOW,
+    eps: float = DEFAULT_EPS,
+    history: int = DEFAULT_HISTORY,
+    obs_keys: Sequence[str] = ("pose", "wrench"),
+    transforms: bool = True,
+    device: str = "cpu",
+    **overrides: Any,
+) -> EnvBase:
+    """Build the simulated task as a TorchRL env (a ``TransformedEnv`` by default).
+
+    Args:
+        seed: seeds the task RNGs (start poses, wiggle torques).
+        clearance_um: hole width minus peg width (µm); ``None`` keeps ``task``'s.
+        task: a :class:`TaskConfig` or a mapping of its groups (what Hydra passes).
+        num_envs: ``None`` (unbatched) or the number of simulations stepped together.
+        window, eps: windowed LayerNorm length (steps) and epsilon.
+        history: number of previous actions in ``action_history``.
+        obs_keys: raw observation keys that go through the windowed LayerNorm.
+        transforms: ``False`` returns the bare :class:`PegInHoleEnv`.
+        **overrides: task fields or groups on top of ``task`` (``friction=0.2``).
+
+    Example:
+        >>> env = make_env(seed=0, clearance_um=50.0)
+        >>> td = env.reset()
+        >>> td["observation"].shape, td["action_history"].shape
+        (torch.Size([16, 12]), torch.Size([4, 4]))
+    """
+    for key in obs_keys:
+        if key not in RAW_KEYS:
+            raise ValueError(f"obs_keys entry {key!r} is invalid: expected some of {RAW_KEYS}")
+    if not isinstance(task, TaskConfig):
+        task = TaskConfig.from_overrides(**dict(task or {}))
+    if clearance_um is not None:
+        overrides["clearance_um"] = clearance_um
+    config = TaskConfig.from_overrides(base=task, **overrides)
+    env = PegInHoleEnv(config, num_envs=num_envs, seed=seed, device=device)
+    if not transforms:
+        return env
+    discrete = config.actions.mode == "discrete"
+    return TransformedEnv(env, make_transforms(window, eps, history, obs_keys, discrete))

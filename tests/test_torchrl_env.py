@@ -1,0 +1,75 @@
+"""The TorchRL env: specs on every configuration, batching, partial resets, expert policy."""
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from peg_torchrl.envs import PegInHoleEnv, ScriptedExpert, make_env
+from peg_torchrl.envs.config import TaskConfig
+
+CONFIGS = {
+    "default": {},
+    "wrench_mode": {"mode": "wrench"},
+    "round_hole": {"hole_shape": "round"},
+    "no_chamfer": {"chamfer_mm": 0.0},
+    "batched": {"num_envs": 3},
+    "window_8_all_keys": {"window": 8, "history": 2, "obs_keys": ("pose", "wrench", "depth")},
+    "raw": {"transforms": False},
+    "raw_batched_wrench": {"transforms": False, "num_envs": 2, "mode": "wrench"},
+}
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_check_env_specs(name):
+    env = make_env(seed=0, time_limit_s=0.2, **CONFIGS[name])
+    check_env_specs(env, seed=0)
+
+
+def test_expert_module_inserts_the_peg():
+    env = make_env(seed=0, clearance_um=50.0)
+    rollout = env.rollout(3000, ScriptedExpert().as_module())
+    assert rollout["next", "terminated"][-1].item()
+    assert not rollout["next", "truncated"].any()
+    assert rollout["next", "depth"][-1].item() >= 19.5
+    insertion_time = rollout["next", "step_count"][-1].item() * 0.01
+    assert 6.0 < insertion_time < 15.0
+
+
+def test_batched_env_partial_reset_keeps_the_others():
+    env = make_env(seed=0, num_envs=2, clearance_um=50.0, time_limit_s=0.1)
+    td = env.reset()
+    policy = ScriptedExpert().as_module()
+    for _ in range(10):
+        td = policy(td)
+        td, td_next = env.step_and_maybe_reset(td)
+        td = td_next
+    assert td["is_init"].all()  # both hit the 0.1 s limit together and were reset
+    # Now force one env to reset alone.
+    before = td["pose"].clone()
+    reset = torch.tensor([[True], [False]])
+    out = env.reset(td.clone().set("_reset", reset))
+    torch.testing.assert_close(out["pose"][1], before[1])
+    assert out["step_count"][0].item() == 0
+
+
+def test_seeding_is_deterministic_and_streams_differ():
+    a = make_env(seed=5, num_envs=2, transforms=False).reset()
+    b = make_env(seed=5, num_envs=2, transforms=False).reset()
+    torch.testing.assert_close(a["pose"], b["pose"])
+    assert not torch.allclose(a["pose"][0], a["pose"][1])
+
+
+def test_physics_is_the_live_mujoco_data():
+    env = make_env(seed=0, transforms=False)
+    env.reset()
+    assert env.physics.data.ptr.site_xpos.shape[1] == 3
+    assert isinstance(env.base_env if hasattr(env, "base_env") else env, PegInHoleEnv)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="obs_keys entry 'velocity'"):
+        make_env(obs_keys=("pose", "velocity"))
+    with pytest.raises(ValueError, match="num_envs=0"):
+        PegInHoleEnv(TaskConfig(), num_envs=0)
+    with pytest.raises(ValueError, match="window=1"):
+        make_env(window=1)
