@@ -79,8 +79,9 @@ def bench_dm_control(actions, seed) -> float:
 def bench_torchrl(actions, seed, batch, transforms=True, wrapper=False) -> float:
     if wrapper:
         env = DMControlWrapper(load(seed=seed, time_limit_s=1e6))
-        from peg_torchrl.envs import make_transforms
         from torchrl.envs import TransformedEnv
+
+        from peg_torchrl.envs import make_transforms
 
         if transforms:
             env = TransformedEnv(env, make_transforms())
@@ -110,14 +111,15 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     cfg = TaskConfig()
     actions = record_actions(args.seed, args.steps)
-    rows = [("raw mj_step x %d substeps" % cfg.n_substeps, bench_mj_step(actions, args.seed))]
+    rows = [(f"raw mj_step x {cfg.n_substeps} substeps", bench_mj_step(actions, args.seed))]
     dm = bench_dm_control(actions, args.seed)
     rows.append(("dm_control Environment.step", dm))
-    rows.append(("torchrl DMControlWrapper, no transforms", bench_torchrl(actions, args.seed, 1, False, True)))
-    rows.append(("torchrl DMControlWrapper + transforms", bench_torchrl(actions, args.seed, 1, True, True)))
+    seed = args.seed
+    rows.append(("torchrl DMControlWrapper, no transforms", bench_torchrl(actions, seed, 1, False, True)))
+    rows.append(("torchrl DMControlWrapper + transforms", bench_torchrl(actions, seed, 1, True, True)))
     for b in args.batch:
-        rows.append((f"PegInHoleEnv num_envs={b}, no transforms", bench_torchrl(actions, args.seed, b, False)))
-        rows.append((f"PegInHoleEnv num_envs={b} + transforms", bench_torchrl(actions, args.seed, b, True)))
+        rows.append((f"PegInHoleEnv num_envs={b}, no transforms", bench_torchrl(actions, seed, b, False)))
+        rows.append((f"PegInHoleEnv num_envs={b} + transforms", bench_torchrl(actions, seed, b, True)))
     print(f"timestep {cfg.contact.timestep_s * 1e3:.3f} ms ({cfg.n_substeps} substeps per 10 ms step), "
           f"{args.steps} steps of the scripted expert on the 6 um task, one thread")
     print(f"{'loop':48s} {'steps/s':>9s} {'x real time':>12s} {'vs dm_control':>14s}")
