@@ -58,3 +58,11 @@ def test_timeconst_defaults_to_twice_the_timestep():
     assert cfg.contact.effective_timeconst_s == pytest.approx(0.001)
     assert cfg.n_substeps == 20
     assert TaskConfig().contact.effective_timeconst_s == pytest.approx(0.0005)
+
+
+def test_start_presets():
+    cfg = TaskConfig.from_overrides(start="paper")
+    assert cfg.start.tilt_range_deg == 2.0 and cfg.start.xy_range_mm == 1.0
+    assert TaskConfig.from_overrides(start="aligned").start.tilt_range_deg == 0.0
+    with pytest.raises(ValueError, match="start='steep' is invalid"):
+        TaskConfig.from_overrides(start="steep")

@@ -114,6 +114,18 @@ def test_physics_failure_ends_the_episode_with_a_flag():
     assert all(ts.observation["physics_error"][0] == 0.0 for ts in steps[:-1])
 
 
+def test_non_finite_state_ends_the_episode_with_a_flag():
+    env = load(clearance_um=50.0, seed=0)
+    env.reset()
+    for _ in range(5):
+        env.step(PegAction.PUSH)
+    env.physics.data.ptr.qvel[0] = np.nan  # what a diverging solver leaves behind
+    ts = env.step(PegAction.PUSH)
+    assert ts.last() and ts.discount == 1.0
+    assert ts.observation["physics_error"][0] == 1.0
+    assert not env.task.success
+
+
 def test_static_contact_appears_exactly_when_offset_exceeds_the_gap():
     """Peg aligned 5 mm deep in a 6 µm hole: no contact until the side gap (3 µm) closes."""
     env = load(clearance_um=6.0, seed=0)

@@ -4,6 +4,7 @@ input transforms and the scripted expert."""
 from peg_torchrl.envs.actions import PegAction, WrenchMapping
 from peg_torchrl.envs.config import (
     CLEARANCE_PRESETS_UM,
+    START_PRESETS,
     ActionConfig,
     ContactConfig,
     ControllerConfig,
@@ -20,6 +21,7 @@ from peg_torchrl.envs.transforms import PreviousAction, WindowNorm, action_histo
 
 __all__ = [
     "CLEARANCE_PRESETS_UM",
+    "START_PRESETS",
     "ActionConfig",
     "ContactConfig",
     "ControllerConfig",

@@ -342,6 +342,12 @@ class TaskConfig:
             {name: {} for name in _GROUPS} if base is None else base.to_dict()
         )
         for key, value in overrides.items():
+            if key == "start" and isinstance(value, str):
+                if value not in START_PRESETS:
+                    raise ValueError(
+                        f"start={value!r} is invalid: expected a mapping or one of {sorted(START_PRESETS)}"
+                    )
+                value = START_PRESETS[value]
             if key in _GROUPS:
                 if isinstance(value, _GROUPS[key]):
                     value = dataclasses.asdict(value)
@@ -365,6 +371,13 @@ class TaskConfig:
     def n_substeps(self) -> int:
         return int(round(self.episode.control_timestep_s / self.contact.timestep_s))
 
+
+#: Named start distributions: ``load(start="paper")``.
+START_PRESETS = {
+    "paper": StartConfig(xy_range_mm=1.0, tilt_range_deg=2.0),  # the paper's ±1 mm, ±2°
+    "moderate": StartConfig(xy_range_mm=1.0, tilt_range_deg=1.0),
+    "aligned": StartConfig(xy_range_mm=1.0, tilt_range_deg=0.0),
+}
 
 _GROUPS = {
     "geometry": GeometryConfig,
