@@ -149,3 +149,21 @@ class TestDmEnvInterface(test_utils.EnvironmentTestMixin, unittest.TestCase):
 class TestDmEnvInterfaceWrench(test_utils.EnvironmentTestMixin, unittest.TestCase):
     def make_object_under_test(self):
         return load(clearance_um=25.0, seed=0, time_limit_s=0.3, mode="wrench")
+
+
+def test_expert_backs_off_and_wiggles_on_a_stall():
+    expert = ScriptedExpert(stall_window_s=0.05, stall_progress_mm=0.02, backoff_s=0.03,
+                            calm_after_s=0.1)
+    z = 1.0
+    actions = []
+    for step in range(30):
+        if step < 10:
+            z -= 0.03  # moving at 3 mm/s: no stall
+        actions.append(expert.act_on_z(z))  # afterwards stuck
+    assert actions[:10] == [PegAction.PUSH] * 10
+    first_wiggle = actions.index(PegAction.WIGGLE)
+    assert 10 <= first_wiggle <= 16
+    assert actions[first_wiggle:first_wiggle + 3] == [PegAction.WIGGLE] * 3
+    assert actions[first_wiggle + 3] == PegAction.PUSH_WIGGLE
+    expert.reset()
+    assert expert.act_on_z(0.0) == PegAction.PUSH

@@ -73,3 +73,20 @@ def test_bad_arguments():
         PegInHoleEnv(TaskConfig(), num_envs=0)
     with pytest.raises(ValueError, match="window=1"):
         make_env(window=1)
+
+
+def test_same_seed_same_rollout():
+    rollouts = []
+    for _ in range(2):
+        env = make_env(seed=7, clearance_um=25.0, time_limit_s=0.3)
+        rollouts.append(env.rollout(40, ScriptedExpert(epsilon=0.3, seed=2).as_module(),
+                                    break_when_any_done=False))
+    torch.testing.assert_close(rollouts[0]["next", "pose"], rollouts[1]["next", "pose"])
+    torch.testing.assert_close(rollouts[0]["action"], rollouts[1]["action"])
+
+
+def test_expert_validates_arguments():
+    with pytest.raises(ValueError, match="epsilon=1.5"):
+        ScriptedExpert(epsilon=1.5)
+    with pytest.raises(ValueError, match="backoff_s=0"):
+        ScriptedExpert(backoff_s=0)
