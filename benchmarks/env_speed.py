@@ -16,6 +16,7 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torchrl.envs import DMControlWrapper  # noqa: E402
 
@@ -88,10 +89,15 @@ def bench_torchrl(actions, seed, batch, transforms=True, wrapper=False) -> float
     else:
         env = make_env(seed=seed, num_envs=None if batch == 1 else batch, time_limit_s=1e6,
                        transforms=transforms)
+        # Every simulation of the batch replays the same start and wiggle stream as the
+        # dm_control loop, so all loops simulate the same contacts.
+        base = env.base_env if transforms else env
+        for dm_env in base.dm_envs:
+            dm_env.task._random = np.random.RandomState(seed)
     td = env.reset()
     eye = torch.eye(4, dtype=torch.int64)
     shape = env.action_spec.shape
-    one_hots = [eye[a].expand(shape).clone() for a in actions[: len(actions) // batch]]
+    one_hots = [eye[a].expand(shape).clone() for a in actions]  # every sim replays all steps
 
     def run():
         nonlocal td

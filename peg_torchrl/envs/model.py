@@ -109,11 +109,9 @@ def _add_square_hole(body, config: TaskConfig) -> None:
     for sign, axis in ((1, "yp"), (-1, "yn")):
         _box(body, f"top_{axis}", (0, sign * (hw + ch + top_side), -0.5 * ch),
              (hw + ch, top_side, 0.5 * ch))
-    # 45° chamfer: boxes whose inner face is the slope from (hw + LEDGE, -ch) to
-    # (hw + ch, 0). The LEDGE keeps the chamfer's lower edge off the bore's top edge: two
-    # coincident box edges there give doubled contacts and, for convex (cylinder)
-    # collisions, flipped normals that glue the peg to the wall.
-    slope = _slope_box(hw, ch)
+    # 45° chamfer: boxes whose inner face is the slope from (hw, -ch) to (hw + ch, 0).
+    # Box-box contacts are exact, so its lower edge may coincide with the walls' top edge.
+    slope = _slope_box(hw, ch, ledge_mm=0.0)
     span = hw + ch
     (rad, cz), half, angle = slope
     _box(body, "chamfer_xp", (rad, 0, cz), (half[0], span, half[1]), (0, -angle, 0))
@@ -122,14 +120,17 @@ def _add_square_hole(body, config: TaskConfig) -> None:
     _box(body, "chamfer_yn", (0, -rad, cz), (span, half[0], half[1]), (-angle, 0, 0))
 
 
-#: Width of the flat ring between the bore and the chamfer, mm (2 µm).
-LEDGE_MM = 0.002
+#: Round hole: width of a flat ring between the bore and the chamfer, mm (2 µm). Where
+#: the chamfer's lower edge coincides with the bore's top edge, the convex (cylinder-box)
+#: collider returns flipped normals that glue the peg to the wall. A tilted peg's corner
+#: can rest on this ring: the round variant jams a little more than the square one.
+ROUND_LEDGE_MM = 0.002
 
 
-def _slope_box(bore: float, ch: float):
+def _slope_box(bore: float, ch: float, ledge_mm: float):
     """Centre (radial, z), half sizes (along slope, thickness) and tilt of a chamfer box
-    whose inner face runs from (bore + LEDGE_MM, -ch) to (bore + ch, 0), in mm/rad."""
-    r1, z1, r2, z2 = bore + LEDGE_MM, -ch, bore + ch, 0.0
+    whose inner face runs from (bore + ledge_mm, -ch) to (bore + ch, 0), in mm/rad."""
+    r1, z1, r2, z2 = bore + ledge_mm, -ch, bore + ch, 0.0
     angle = math.atan2(z2 - z1, r2 - r1)
     half_len = 0.5 * math.hypot(r2 - r1, z2 - z1)
     thick = 0.5 * ch
@@ -161,7 +162,7 @@ def _add_round_hole(body, config: TaskConfig) -> None:
         if ch > 0:
             # The slope's outer end is wider than the bore face: widen it accordingly.
             face = (r + ch) * math.tan(math.pi / n) * 1.02
-            (rad, z), (half_len, c_thick), angle = _slope_box(r, ch)
+            (rad, z), (half_len, c_thick), angle = _slope_box(r, ch, ROUND_LEDGE_MM)
             body.add("geom", name=f"{HOLE_PREFIX}chamfer_{k}", type="box", material="block",
                      pos=[rad * ca * MM, rad * sa * MM, z * MM],
                      size=[half_len * MM, face * MM, c_thick * MM],
