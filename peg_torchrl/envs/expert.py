@@ -50,6 +50,9 @@ class ScriptedExpert:
             raise ValueError(f"stall_progress_mm={stall_progress_mm!r} is invalid: expected > 0 mm")
         if not 0.0 <= epsilon <= 1.0:
             raise ValueError(f"epsilon={epsilon!r} is invalid: expected a probability in [0, 1]")
+        self.settings = dict(stall_window_s=stall_window_s, stall_progress_mm=stall_progress_mm,
+                             backoff_s=backoff_s, calm_after_s=calm_after_s,
+                             control_timestep_s=control_timestep_s, epsilon=epsilon)
         self.window = max(1, int(round(stall_window_s / control_timestep_s)))
         self.progress_mm = stall_progress_mm
         self.backoff_steps = int(round(backoff_s / control_timestep_s))
@@ -113,15 +116,15 @@ class ScriptedExpertModule(TensorDictModuleBase):
         self._experts: list[ScriptedExpert] = []
 
     def _expert(self, i: int) -> ScriptedExpert:
+        """The expert state of batch element ``i``: the given expert for element 0, fresh
+        copies of its settings (with RNG streams drawn from its RNG) for the others."""
         while len(self._experts) <= i:
-            e = self.expert
-            clone = ScriptedExpert.__new__(ScriptedExpert)
-            clone.__dict__.update(window=e.window, progress_mm=e.progress_mm,
-                                  backoff_steps=e.backoff_steps, calm_steps=e.calm_steps,
-                                  epsilon=e.epsilon, _rng=e._rng if not self._experts
-                                  else np.random.default_rng(e._rng.integers(2**32)))
-            clone.reset()
-            self._experts.append(clone)
+            if not self._experts:
+                expert = self.expert
+            else:
+                seed = int(self.expert._rng.integers(2**32))
+                expert = ScriptedExpert(**self.expert.settings, seed=seed)
+            self._experts.append(expert)
         return self._experts[i]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
