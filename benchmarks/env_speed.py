@@ -53,14 +53,13 @@ def bench_mj_step(actions, seed) -> float:
     n_sub = int(round(0.01 / model.opt.timestep))
     # Precompute the commanded wrenches: only mj_step (and a reset on success) is timed.
     wrenches = [task.wrench_mapping(a, task.random) for a in actions]
-    tip = physics._tip_id
-    bottom = -1e-3 * (task.config.geometry.hole_depth_mm - task.config.episode.success_tolerance_mm)
+    success_depth = task.config.geometry.hole_depth_mm - task.config.episode.success_tolerance_mm
 
     def run():
         for w in wrenches:
             physics.set_wrench_command(w)
             mujoco.mj_step(model, data, n_sub)
-            if data.site_xpos[tip, 2] <= bottom:
+            if physics.insertion_depth_mm() >= success_depth:
                 env.reset()
     return time_loop(run, len(actions))
 

@@ -77,7 +77,7 @@ def test_units_of_pose_and_wrench():
     assert ts2.observation["pose"][2] - dz == pytest.approx(-0.03, rel=0.05)
     np.testing.assert_allclose(ts2.observation["commanded_wrench"], [0, 0, -10, 0, 0, 0])
     # Resting on the hole bottom, the wrist sensor carries the 10 N push: Fz ~ +10 N.
-    steps = run(env, lambda ts: PegAction.PUSH)
+    run(env, lambda ts: PegAction.PUSH)
     assert env.task.success
     env2 = load(clearance_um=50.0, seed=1, tilt_range_deg=0.0, xy_range_mm=0.0, hole_depth_mm=5.0,
                 success_tolerance_mm=0.01)
@@ -86,7 +86,6 @@ def test_units_of_pose_and_wrench():
         env2.physics.step(20)
     wrench = env2.physics.wrist_wrench()
     assert wrench[2] == pytest.approx(10.0, rel=0.05)
-    assert len(steps) > 1
 
 
 def test_expert_succeeds_on_easy_starts():

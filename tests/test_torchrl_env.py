@@ -61,9 +61,12 @@ def test_seeding_is_deterministic_and_streams_differ():
 
 def test_physics_is_the_live_mujoco_data():
     env = make_env(seed=0, transforms=False)
-    env.reset()
-    assert env.physics.data.ptr.site_xpos.shape[1] == 3
-    assert isinstance(env.base_env if hasattr(env, "base_env") else env, PegInHoleEnv)
+    td = env.reset()
+    td["action"] = env.action_spec.zero()
+    td["action"][1] = 1
+    out = env.step(td)["next"]
+    tip_mm = 1e3 * env.physics.data.ptr.site_xpos[env.physics.model.ptr.site("tip").id]
+    torch.testing.assert_close(out["pose"][:3], torch.as_tensor(tip_mm, dtype=torch.float32))
 
 
 def test_bad_arguments():

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 from dm_control import mjcf
 
@@ -182,14 +183,9 @@ def _quat_z_then_y(yaw: float, pitch: float) -> list[float]:
     """Quaternion of a rotation by ``yaw`` about z followed by ``pitch`` about the new y."""
     qz = np.array([math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)])
     qy = np.array([math.cos(pitch / 2), 0, math.sin(pitch / 2), 0])
-    w1, x1, y1, z1 = qz
-    w2, x2, y2, z2 = qy
-    return [
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ]
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, qz, qy)
+    return out.tolist()
 
 
 def _add_peg(root: mjcf.RootElement, config: TaskConfig) -> None:

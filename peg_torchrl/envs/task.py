@@ -36,7 +36,7 @@ class PegInsertion(base.Task):
         self.config = config
         self.wrench_mapping = WrenchMapping(config.actions, config.episode.control_timestep_s)
         g, e = config.geometry, config.episode
-        self._success_z_mm = -(g.hole_depth_mm - e.success_tolerance_mm)
+        self._success_depth_mm = g.hole_depth_mm - e.success_tolerance_mm
         self._step_reward = -e.time_cost_per_s * e.control_timestep_s
         self._dt = e.control_timestep_s
         self.success = False
@@ -85,7 +85,7 @@ class PegInsertion(base.Task):
         self.physics_error = failed or self.penetration_um > self.config.episode.max_penetration_um
         self.success = (
             not self.physics_error
-            and 1e3 * physics.data.ptr.site_xpos[physics._tip_id, 2] <= self._success_z_mm
+            and physics.insertion_depth_mm() >= self._success_depth_mm
         )
         if self.success:
             self.insertion_time_s = self._steps * self._dt

@@ -67,7 +67,6 @@ class PegInHoleEnv(EnvBase):
             size = int(np.prod(np.shape(value)))
             self._slices[key] = (slice(start, start + size), tuple(np.shape(value)))
             start += size
-        self._width = start
         self._obs = np.zeros((self._n, start), dtype=np.float32)
         self._make_spec()
         self._set_seed(seed)
@@ -98,10 +97,6 @@ class PegInHoleEnv(EnvBase):
         """Physics of the first simulation (``.data`` is its live ``MjData``)."""
         return self.dm_envs[0].physics
 
-    @property
-    def tasks(self):
-        return [e.task for e in self.dm_envs]
-
     # --- EnvBase --------------------------------------------------------------------
     def _set_seed(self, seed: Optional[int]) -> None:
         streams = np.random.SeedSequence(seed).spawn(self._n)
@@ -129,10 +124,14 @@ class PegInHoleEnv(EnvBase):
         for i, env in enumerate(self.dm_envs):
             if mask is None or mask[i]:
                 self._write_obs(i, env.reset().observation)
-        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool)
         out = self._obs_td()
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
-        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+        return self._to_td(out)
+
+    def _to_td(self, entries: dict) -> TensorDictBase:
+        td = TensorDict._new_unsafe(entries, batch_size=self.batch_size)
+        return td.to(self.device) if self.device.type != "cpu" else td
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
@@ -158,7 +157,7 @@ class PegInHoleEnv(EnvBase):
             terminated=terminated,
             truncated=truncated,
         )
-        return TensorDict._new_unsafe(out, batch_size=self.batch_size, device=self.device)
+        return self._to_td(out)
 
 
 def make_transforms(
