@@ -3,12 +3,18 @@
 For each clearance x tilt range x timestep cell it runs, on the same seeded starts, plain
 pushing (always action 1) and the ``ScriptedExpert``, and prints the maximum contact
 penetration, push success and jam rates, expert success and insertion time (median and
-p90, failures counted at the 30 s limit). A second table varies friction, rotational
-stiffness and wiggle amplitude at 6 µm and the default tilt.
+p90, failures counted at the 30 s limit). A second table varies friction, the compliance
+centre's height above the tip, rotational stiffness and wiggle amplitude at 6 µm and the
+default tilt. Cells whose resolved task config is the same share their episodes.
 
-    python benchmarks/fidelity.py            # full grid (about an hour on 2 cores)
+    python benchmarks/fidelity.py            # full grid + sensitivity (hours on 2 cores)
     python benchmarks/fidelity.py --quick    # a few starts per cell, for development
     python benchmarks/fidelity.py --only grid --workers 16 --json outputs/fidelity.json
+    python benchmarks/fidelity.py --only grid --clearances 6 --tilts 2 --rows outputs/bench/rows.jsonl
+
+``--rows`` keeps every finished episode in a JSON-lines file and skips those already
+there, so a long run can be interrupted and resumed, or split into subsets and merged
+(rerun without the subset filters and the same ``--rows`` to print the whole table).
 
 Halving the timestep keeps the contact time constant (``contact.timeconst_s``) fixed, so
 the dt/2 column tests the integration, not a stiffer contact.
@@ -17,6 +23,7 @@ the dt/2 column tests the integration, not a stiffer contact.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import math
@@ -45,6 +52,13 @@ class Job:
     seed: int
     policy: str
 
+    @property
+    def episode_key(self) -> str:
+        """Identity of the simulated episode: cells with the same resolved task config
+        (a sensitivity value equal to the default, say) share their episodes."""
+        config = dataclasses.asdict(TaskConfig.from_overrides(**dict(self.overrides)))
+        return json.dumps([config, self.seed, self.policy], sort_keys=True)
+
 
 def run_job(job: Job) -> dict:
     env = load(seed=job.seed, **dict(job.overrides))
@@ -64,7 +78,7 @@ def run_job(job: Job) -> dict:
     failed = not task.success
     jam = failed and (z[-1 - last_s] - z[-1]) < JAM_PROGRESS_MM
     return {
-        "cell": job.cell,
+        "key": job.episode_key,
         "policy": job.policy,
         "seed": job.seed,
         "success": bool(task.success),
@@ -100,11 +114,12 @@ def summarize(rows: list[dict]) -> dict:
     }
 
 
-def grid_jobs(n_default: int, n_other: int, default_tilt: float) -> list[Job]:
+def grid_jobs(n_default: int, n_other: int, default_tilt: float,
+              clearances=CLEARANCES_UM, tilts=TILTS_DEG) -> list[Job]:
     base = TaskConfig()
     dt = base.contact.timestep_s
     jobs = []
-    for c, tilt, step in itertools.product(CLEARANCES_UM, TILTS_DEG, (dt, dt / 2)):
+    for c, tilt, step in itertools.product(clearances, tilts, (dt, dt / 2)):
         n = n_default if (c == 6.0 and math.isclose(tilt, default_tilt)) else n_other
         cell = ("grid", c, tilt, step)
         overrides = tuple(sorted(dict(clearance_um=c, tilt_range_deg=tilt, timestep_s=step).items()))
@@ -114,9 +129,10 @@ def grid_jobs(n_default: int, n_other: int, default_tilt: float) -> list[Job]:
 
 
 SENSITIVITY = {
-    "friction": (0.03, 0.04, 0.05, 0.06, 0.07, 0.08, 0.1),
+    "friction": (0.04, 0.06, 0.08, 0.1),
+    "compliance_offset_mm": (0.0, 15.0, 30.0, 50.0),
     "rotational_stiffness_nm_per_rad": (0.5, 1.0, 2.0),
-    "wiggle_torque_std_nm": (0.01, 0.02, 0.04),
+    "wiggle_torque_std_nm": (0.02, 0.04, 0.08),
 }
 
 
@@ -145,6 +161,13 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=os.cpu_count())
     parser.add_argument("--starts", type=int, default=None, help="starts in every cell (overrides)")
     parser.add_argument("--json", default=None, help="also write all rows and stats here")
+    parser.add_argument("--clearances", type=float, nargs="+", default=CLEARANCES_UM,
+                        help="grid clearances, um (a subset of the full grid)")
+    parser.add_argument("--tilts", type=float, nargs="+", default=TILTS_DEG,
+                        help="grid tilt ranges, deg")
+    parser.add_argument("--rows", default=None,
+                        help="JSON-lines file of finished episodes: appended as they finish, "
+                             "and episodes already in it are not run again (resume, merge runs)")
     args = parser.parse_args(argv)
 
     default_tilt = TaskConfig().start.tilt_range_deg
@@ -153,22 +176,41 @@ def main(argv=None) -> int:
         n_default = n_other = n_sens = args.starts
     jobs = []
     if args.only in (None, "grid"):
-        jobs += grid_jobs(n_default, n_other, default_tilt)
+        jobs += grid_jobs(n_default, n_other, default_tilt, args.clearances, args.tilts)
     if args.only in (None, "sensitivity"):
         jobs += sensitivity_jobs(n_sens)
+    done = {}
+    if args.rows and os.path.exists(args.rows):
+        with open(args.rows) as f:
+            for line in f:
+                if line.strip():
+                    row = json.loads(line)
+                    done[row["key"]] = row
+    todo = {}
+    for job in jobs:
+        if job.episode_key not in done:
+            todo.setdefault(job.episode_key, job)
     # Longest first keeps the pool busy to the end.
-    jobs.sort(key=lambda j: (j.policy != "push", dict(j.overrides).get("clearance_um", 6.0)))
+    todo = sorted(todo.values(),
+                  key=lambda j: (j.policy != "push", dict(j.overrides).get("clearance_um", 6.0)))
+    print(f"{len(jobs)} cell episodes, {len(todo)} to simulate", file=sys.stderr)
     start = time.time()
-    rows = []
+    out = open(args.rows, "a") if args.rows else None
     with mp.get_context("fork").Pool(args.workers) as pool:
-        for i, row in enumerate(pool.imap_unordered(run_job, jobs, chunksize=1), 1):
-            rows.append(row)
-            if i % 50 == 0 or i == len(jobs):
-                print(f"  {i}/{len(jobs)} episodes, {time.time() - start:.0f} s", file=sys.stderr)
+        for i, row in enumerate(pool.imap_unordered(run_job, todo, chunksize=1), 1):
+            done[row["key"]] = row
+            if out is not None:
+                out.write(json.dumps(row) + "\n")
+                out.flush()
+            if i % 50 == 0 or i == len(todo):
+                print(f"  {i}/{len(todo)} episodes, {time.time() - start:.0f} s", file=sys.stderr)
+    if out is not None:
+        out.close()
 
     stats: dict = {}
-    for row in rows:
-        stats.setdefault(row["cell"], {}).setdefault(row["policy"], []).append(row)
+    rows = [done[job.episode_key] for job in jobs]
+    for job, row in zip(jobs, rows):
+        stats.setdefault(job.cell, {}).setdefault(job.policy, []).append(row)
     stats = {cell: {p: summarize(r) for p, r in by.items()} for cell, by in stats.items()}
 
     base = TaskConfig()
@@ -208,7 +250,7 @@ def main(argv=None) -> int:
             pen = max(s["push"]["penetration_max_um"], s["expert"]["penetration_max_um"])
             print(f"{key} = {value:<6} | {s['push']['n']} | {fmt_cell(s, 'push'):>15} | "
                   f"{fmt_cell(s, 'expert'):>24} [CI {lo * 100:.0f}-{hi * 100:.0f}] | {pen:.2f}")
-    print(f"\n{len(rows)} episodes in {time.time() - start:.0f} s with {args.workers} workers")
+    print(f"\n{len(todo)} episodes simulated in {time.time() - start:.0f} s with {args.workers} workers")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"rows": rows, "stats": {str(k): v for k, v in stats.items()}}, f, indent=1)

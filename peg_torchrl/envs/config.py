@@ -88,9 +88,12 @@ class ContactConfig:
     ``timeconst_s`` is the contact's solref time constant, kept fixed when the timestep
     changes (so halving ``timestep_s`` tests the integration, not a stiffer contact);
     ``None`` means twice the timestep (the stiffest MuJoCo allows with refsafe on).
+    The default timestep (0.125 ms) is a quarter of the default time constant: at half
+    the time constant (0.25 ms) plain-push jams are partly a discretisation artefact
+    (success moves by tens of points when dt is halved, ``docs/fidelity.md``).
     """
 
-    timestep_s: float = 0.00025
+    timestep_s: float = 0.000125
     timeconst_s: Optional[float] = 0.0005
     dampratio: float = 1.0
     solimp: list = field(default_factory=lambda: [0.999, 0.9999, 1e-6, 0.5, 2.0])
@@ -108,7 +111,7 @@ class ContactConfig:
             abs(steps - round(steps)) < 1e-6,
             "contact.timestep_s",
             self.timestep_s,
-            "a divisor of the 0.01 s control period (e.g. 0.0005, 0.00025)",
+            "a divisor of the 0.01 s control period (e.g. 0.00025, 0.000125)",
         )
         if self.timeconst_s is not None:
             _check(
@@ -148,7 +151,9 @@ class ControllerConfig:
     Lateral and rotational axes are spring-dampers toward the start pose (critically
     damped when the damping fields are ``None``); the z axis is force-controlled: no
     spring, a damper ``z_damping_ns_per_m`` so that a force F gives a speed F / damping.
-    ``compliance_offset_mm`` places the rotation centre above the peg tip.
+    ``compliance_offset_mm`` places the rotation centre of the wrist compliance above the
+    peg tip (30 mm: a compliant wrist, not a remote-centre device at the tip): a contact
+    force at the tip then also tilts the peg, which is what makes a plain push jam.
     """
 
     lateral_stiffness_n_per_m: float = 1000.0
@@ -156,7 +161,7 @@ class ControllerConfig:
     rotational_stiffness_nm_per_rad: float = 1.0
     rotational_damping_nms_per_rad: Optional[float] = None
     z_damping_ns_per_m: float = 10.0 / 0.003
-    compliance_offset_mm: float = 0.0
+    compliance_offset_mm: float = 30.0
     translational_inertia_kg: float = 1.0
     rotational_inertia_kgm2: float = 2e-3
 
@@ -208,7 +213,7 @@ class ActionConfig:
     mode: str = "discrete"
     push_force_n: float = 10.0
     retract_force_n: float = 3.0
-    wiggle_torque_std_nm: float = 0.02
+    wiggle_torque_std_nm: float = 0.04
     wiggle_timeconst_s: float = 0.2
     wiggle_yaw: bool = True
     max_force_n: float = 20.0
