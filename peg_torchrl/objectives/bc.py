@@ -104,17 +104,9 @@ class DiscreteBCLoss(LossModule):
     def in_keys(self) -> list[NestedKey]:
         return [*self.actor_network.in_keys, self.tensor_keys.action]
 
-    @in_keys.setter
-    def in_keys(self, values) -> None:  # assigned by the base class
-        pass
-
     @property
     def out_keys(self) -> list[str]:
         return ["loss_bc", "accuracy"]
-
-    @out_keys.setter
-    def out_keys(self, values) -> None:
-        pass
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         labels = tensordict.get(self.tensor_keys.action, None)

@@ -152,19 +152,11 @@ class DiscriminatorLoss(LossModule):
         keys = self.data_keys + ([self.tensor_keys.terminated] if self.absorbing else [])
         return [_join(side, k) for side in (self.tensor_keys.expert, self.tensor_keys.policy) for k in keys]
 
-    @in_keys.setter
-    def in_keys(self, values) -> None:  # LossModule's metaclass assigns it
-        pass
-
     @property
     def out_keys(self) -> list[str]:
         keys = ["loss_discriminator", "bce", "gradient_penalty", "expert_accuracy", "policy_accuracy",
                 "d_expert", "d_policy"]
         return keys + (["interpolate_grad_norm"] if self.gradient_penalty > 0 else [])
-
-    @out_keys.setter
-    def out_keys(self, values) -> None:
-        pass
 
     # --- inputs -------------------------------------------------------------------
     def _side(self, tensordict: TensorDictBase, side_key: NestedKey) -> TensorDictBase:
