@@ -80,3 +80,80 @@ def eval_main(cfg: DictConfig) -> dict:
     print(f"{cfg.policy} policy, {cfg.n_episodes} episodes: {summary.line()}")
     print(f"saved {out}")
     return summary.to_dict()
+
+
+DEMO_SOURCES = ("scripted", "teleop")
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    tmp.replace(path)
+
+
+@hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="collect")
+def collect_main(cfg: DictConfig) -> dict:
+    """``peg-collect``: :func:`collect` into the Hydra run directory."""
+    return collect(cfg, Path(HydraConfig.get().runtime.output_dir))
+
+
+def collect(cfg: DictConfig, run_dir: Path) -> dict:
+    """Record demonstrations (``demos=scripted|teleop``) into ``demos.path``; optionally
+    plot one episode like the paper's Fig. 6 (``plot=true``); write ``cfg.output`` (JSON)
+    and the plot into ``run_dir``. Returns the summary."""
+    from hydra.utils import to_absolute_path
+
+    from peg_torchrl.data import read_demos, record_scripted
+    from peg_torchrl.data.plot import plot_episode
+
+    source = cfg.demos.source
+    if source not in DEMO_SOURCES:
+        raise ValueError(f"demos.source={source!r} is invalid: expected one of {DEMO_SOURCES}")
+    path = Path(to_absolute_path(cfg.demos.path))
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    task = OmegaConf.to_container(cfg.env.task, resolve=True)
+    env_kwargs = dict(clearance_um=cfg.env.clearance_um, task=task)
+    results = []
+    if cfg.n_episodes > 0 and source == "scripted":
+        expert = OmegaConf.to_container(cfg.demos.expert, resolve=True)
+        expert.pop("_target_", None)
+        results = record_scripted(path, cfg.n_episodes, seed=cfg.seed, epsilon=expert.pop("epsilon"),
+                                  expert=expert, only_success=cfg.demos.only_success,
+                                  max_attempts=cfg.demos.max_attempts, **env_kwargs)
+    elif cfg.n_episodes > 0:
+        from peg_torchrl.data.teleop import run_teleop
+
+        mapping = instantiate(cfg.demos.mapping)
+        labeller = instantiate(cfg.demos.labeller,
+                               control_timestep_s=cfg.env.task.episode.control_timestep_s)
+        extra = {"mapping": mapping} if cfg.device._target_.endswith("ReplayDevice.from_dataset") else {}
+        if extra:
+            OmegaConf.update(cfg, "device.path", to_absolute_path(cfg.device.path))
+        device = instantiate(cfg.device, **extra)
+        results = run_teleop(path, device, cfg.n_episodes, seed=cfg.seed, mapping=mapping, labeller=labeller,
+                             save_failures=cfg.demos.save_failures, realtime=cfg.demos.realtime,
+                             viewer=cfg.demos.viewer, max_ticks=cfg.demos.max_ticks, **env_kwargs)
+    demos = read_demos(path)
+    saved = [r for r in results if r.saved_as is not None]
+    summary = {
+        "dataset": str(path),
+        "source": demos.meta["source"],
+        "clearance_um": demos.meta["clearance_um"],
+        "episodes_in_dataset": demos.n_episodes,
+        "steps_in_dataset": demos.meta["n_steps"],
+        "attempts": [r.__dict__ for r in results],
+        "saved": len(saved),
+    }
+    if cfg.plot:
+        index = cfg.plot_episode % demos.n_episodes
+        summary["plot"] = str(plot_episode(demos, index, out=run_dir / f"episode_{index}.png"))
+    _write_json(run_dir / cfg.output, {"config": OmegaConf.to_container(cfg, resolve=True), **summary})
+    times = [r.duration_s for r in saved]
+    mean = f", mean insertion time {sum(times) / len(times):.2f} s" if times else ""
+    print(f"{source}: saved {len(saved)} of {len(results)} attempts{mean}; {path} holds "
+          f"{demos.n_episodes} episodes ({demos.meta['n_steps']} steps)")
+    if cfg.plot:
+        print(f"plot: {summary['plot']}")
+    print(f"saved {run_dir / cfg.output}")
+    return summary

@@ -226,14 +226,39 @@ class TeleopDemosConfig:
 
 
 @dataclass
+class KeyBindingsConfig:
+    """Control -> key (a GLFW key name such as ``LEFT``, ``F12``, ``KP_4``, or one
+    character); ``null`` unbinds. Mirrors ``peg_torchrl.data.devices.DEFAULT_BINDINGS``."""
+
+    x_minus: Optional[str] = "LEFT"
+    x_plus: Optional[str] = "RIGHT"
+    y_minus: Optional[str] = "DOWN"
+    y_plus: Optional[str] = "UP"
+    z_minus: Optional[str] = None
+    z_plus: Optional[str] = None
+    roll_minus: Optional[str] = "DELETE"
+    roll_plus: Optional[str] = "INSERT"
+    pitch_minus: Optional[str] = "END"
+    pitch_plus: Optional[str] = "HOME"
+    yaw_minus: Optional[str] = None
+    yaw_plus: Optional[str] = None
+    lift: Optional[str] = "7"
+    centre: Optional[str] = "6"
+    start: Optional[str] = "ENTER"
+    save: Optional[str] = "ENTER"
+    discard: Optional[str] = "8"
+    quit: Optional[str] = "9"
+
+
+@dataclass
 class KeyboardDeviceConfig:
-    """``device=keyboard``: :class:`peg_torchrl.data.devices.KeyboardDevice`;
-    ``bindings`` overrides controls of ``DEFAULT_BINDINGS`` (``{x+: RIGHT}``)."""
+    """``device=keyboard``: :class:`peg_torchrl.data.devices.KeyboardDevice` (``step``: a
+    fraction of full scale per press; ``return_time_s``: s, ``null`` keeps axes put)."""
 
     _target_: str = "peg_torchrl.data.devices.KeyboardDevice"
     step: float = 0.5
     return_time_s: Optional[float] = 0.3
-    bindings: dict[str, str] = field(default_factory=dict)
+    bindings: KeyBindingsConfig = field(default_factory=KeyBindingsConfig)
 
 
 @dataclass

@@ -154,10 +154,11 @@ def test_keyboard_device_through_its_key_callback():
 
 
 def test_keyboard_bindings_and_key_names():
-    kb = KeyboardDevice(bindings={"discard": "F12", "x+": "L"}, return_time_s=None)
+    kb = KeyboardDevice(bindings={"discard": "F12", "x_plus": "L", "quit": None}, return_time_s=None)
     assert kb.bindings["discard"] == "F12" and kb.bindings["start"] == DEFAULT_BINDINGS["start"]
     kb.press(GLFW_KEYS["F12"])
     kb.press(ord("L"))
+    kb.press(key_code("9"))  # quit is unbound
     state = kb.read()
     assert state.events == ("discard",) and state.axes[0] == 0.5
     assert key_code("kp_4") == 324 and key_code("a") == ord("A")

@@ -136,40 +136,56 @@ VIEWER_CHILD = textwrap.dedent("""
 
 
 @pytest.fixture
-def xvfb(tmp_path):
+def xvfb():
+    """A virtual X display on a free display number (Xvfb picks it: -displayfd)."""
     if shutil.which("Xvfb") is None:
         pytest.skip("Xvfb is not installed (Debian: apt install xvfb)")
-    display = ":97"
-    proc = subprocess.Popen(["Xvfb", display, "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(1.0)
-    if proc.poll() is not None:
+    read, write = os.pipe()
+    cmd = ["Xvfb", "-displayfd", str(write), "-screen", "0", "1024x768x24", "-nolisten", "tcp"]
+    proc = subprocess.Popen(cmd, pass_fds=(write,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.close(write)
+    with os.fdopen(read) as f:
+        number = f.readline().strip()
+    if proc.poll() is not None or not number:
         pytest.skip("Xvfb did not start")
-    yield display
+    yield f":{number}"
     proc.terminate()
     proc.wait(timeout=10)
 
 
-def _child(tmp_path, display, kind):
-    script = tmp_path / "viewer_child.py"
-    script.write_text(VIEWER_CHILD)
-    env = dict(os.environ, DISPLAY=display)
-    env.pop("MUJOCO_GL", None)
-    return subprocess.Popen([sys.executable, str(script), str(tmp_path / "demos"), kind], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+@pytest.fixture
+def child(tmp_path):
+    """Starts the viewer script under a display; kills it if a test leaves it running."""
+    procs = []
+
+    def start(display, kind):
+        script = tmp_path / "viewer_child.py"
+        script.write_text(VIEWER_CHILD)
+        env = dict(os.environ, DISPLAY=display)
+        env.pop("MUJOCO_GL", None)
+        proc = subprocess.Popen([sys.executable, str(script), str(tmp_path / "demos"), kind], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(proc)
+        return proc
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
 
 
-def test_viewer_overlay_loop_under_xvfb(xvfb, tmp_path):
-    proc = _child(tmp_path, xvfb, "replay")
+def test_viewer_overlay_loop_under_xvfb(xvfb, child):
+    proc = child(xvfb, "replay")
     out, err = proc.communicate(timeout=240)
     assert proc.returncode == 0, err[-3000:]
     assert "RESULT teleop attempt 0" in out and "saved as episode 0" in out and out.strip().endswith("1")
 
 
-def test_keyboard_in_the_viewer_through_x_key_events(xvfb, tmp_path):
+def test_keyboard_in_the_viewer_through_x_key_events(xvfb, child):
     if shutil.which("xdotool") is None:
         pytest.skip("xdotool is not installed (Debian: apt install xdotool)")
-    proc = _child(tmp_path, xvfb, "keyboard")
+    proc = child(xvfb, "keyboard")
     env = dict(os.environ, DISPLAY=xvfb)
     deadline = time.monotonic() + 120
     window = ""
@@ -180,6 +196,7 @@ def test_keyboard_in_the_viewer_through_x_key_events(xvfb, tmp_path):
         time.sleep(0.5)
     if not window:
         proc.kill()
+        proc.wait(timeout=30)
         pytest.fail(f"no viewer window appeared: {proc.communicate()[1][-3000:]}")
     time.sleep(2.0)
     # No window manager runs: focus the viewer directly, then type (XTEST events).

@@ -77,13 +77,15 @@ GLFW_KEYS = {
 
 #: Default bindings, control -> key. They avoid the keys MuJoCo's viewer acts on
 #: (Space pauses, Backspace resets, letters toggle visual flags, 0-5 geom groups).
+#: Controls: ``<axis>_plus``/``<axis>_minus`` nudge an axis, ``lift`` toggles the
+#: downward force, ``centre`` zeroes the axes, and the events.
+CONTROLS = tuple(f"{a}_{s}" for a in AXES for s in ("plus", "minus")) + ("lift", "centre") + EVENTS
 DEFAULT_BINDINGS = {
-    "x-": "LEFT", "x+": "RIGHT", "y-": "DOWN", "y+": "UP",
-    "roll-": "DELETE", "roll+": "INSERT", "pitch-": "END", "pitch+": "HOME",
+    "x_minus": "LEFT", "x_plus": "RIGHT", "y_minus": "DOWN", "y_plus": "UP",
+    "roll_minus": "DELETE", "roll_plus": "INSERT", "pitch_minus": "END", "pitch_plus": "HOME",
     "lift": "7", "centre": "6",
     "start": "ENTER", "save": "ENTER", "discard": "8", "quit": "9",
 }
-_CONTROLS = tuple(f"{a}{s}" for a in AXES for s in "+-") + ("lift", "centre") + EVENTS
 
 
 def key_code(key: str | int) -> int:
@@ -105,7 +107,8 @@ class KeyboardDevice(InputDevice):
     released, the axes fall back to 0 with time constant ``return_time_s`` (``None``: they
     stay where they are, until ``centre``). ``lift`` toggles the z axis between 0 and +1
     (the constant downward force off and on); ``start``/``save``/``discard``/``quit``
-    are events. ``bindings`` maps controls to keys, over :data:`DEFAULT_BINDINGS`.
+    are events. ``bindings`` maps controls (:data:`CONTROLS`) to keys over
+    :data:`DEFAULT_BINDINGS`; a key of ``None`` unbinds a control.
     """
 
     name = "keyboard"
@@ -118,8 +121,8 @@ class KeyboardDevice(InputDevice):
             raise ValueError(f"return_time_s={return_time_s!r} is invalid: expected > 0 s or None")
         merged = dict(DEFAULT_BINDINGS)
         for control, key in dict(bindings or {}).items():
-            if control not in _CONTROLS:
-                raise ValueError(f"bindings[{control!r}] is invalid: expected controls among {_CONTROLS}")
+            if control not in CONTROLS:
+                raise ValueError(f"bindings[{control!r}] is invalid: expected controls among {CONTROLS}")
             merged[control] = key
         self.bindings = merged
         self._by_code: dict[int, list[str]] = {}
@@ -146,8 +149,9 @@ class KeyboardDevice(InputDevice):
                 elif control == "centre":
                     self._axes[:] = 0.0
                 else:
-                    i = AXES.index(control[:-1])
-                    sign = 1.0 if control[-1] == "+" else -1.0
+                    axis, direction = control.split("_")
+                    i = AXES.index(axis)
+                    sign = 1.0 if direction == "plus" else -1.0
                     self._axes[i] = float(np.clip(self._axes[i] + sign * self.step, -1.0, 1.0))
 
     def _decay(self) -> None:
@@ -166,8 +170,8 @@ class KeyboardDevice(InputDevice):
 
     def help(self) -> str:
         b = self.bindings
-        return (f"lateral force {b['x-']}/{b['x+']} {b['y-']}/{b['y+']}, "
-                f"tilt torque {b['roll-']}/{b['roll+']} {b['pitch-']}/{b['pitch+']}, "
+        return (f"lateral force {b['x_minus']}/{b['x_plus']} {b['y_minus']}/{b['y_plus']}, "
+                f"tilt torque {b['roll_minus']}/{b['roll_plus']} {b['pitch_minus']}/{b['pitch_plus']}, "
                 f"down force on/off {b['lift']}, centre {b['centre']}; "
                 f"start/save {b['start']}, discard {b['discard']}, quit {b['quit']}")
 

@@ -1,0 +1,10 @@
+# Headless ScriptedExpert demonstrations. expert.epsilon: probability of a random action
+# per step (action noise, so that demonstrations differ); only successful episodes are
+# kept unless only_success=false. Attempt a seeds the task and the expert with seed + a.
+defaults:
+  - scripted_schema
+
+path: data/demos/scripted
+expert:
+  epsilon: 0.05
+only_success: true

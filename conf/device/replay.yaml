@@ -1,0 +1,6 @@
+# Replays the commands of a recorded episode (device.path=DATASET device.episode=K);
+# drives the teleop loop without a person, e.g. with demos.viewer=false.
+defaults:
+  - replay_schema
+
+episode: 0
