@@ -157,3 +157,16 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
         print(f"plot: {summary['plot']}")
     print(f"saved {run_dir / cfg.output}")
     return summary
+
+
+@hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="config")
+def train_main(cfg: DictConfig) -> dict:
+    """Train GAIL (default), BC or PPO (``algo=...``); ``resume=RUN_DIR`` continues a run.
+    Prints the trained policy's success rate and insertion time on held-out starts."""
+    from hydra.utils import get_original_cwd
+
+    from peg_torchrl.trainers import train
+
+    hydra_cfg = HydraConfig.get()
+    return train(cfg, hydra_cfg.runtime.output_dir, user_overrides=list(hydra_cfg.overrides.task),
+                 base_dir=Path(get_original_cwd()))

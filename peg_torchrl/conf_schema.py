@@ -298,6 +298,161 @@ class CollectConfig:
     output: str = "collect.json"
 
 
+# --- training (peg-train, peg_torchrl.trainers) ----------------------------------------
+
+
+@dataclass
+class HardwareEnvConfig:
+    """``env=hardware``: the YRC1000 robot behind the hardware UDP link (not built yet:
+    composing works, building the env fails with a clear message before any training)."""
+
+    _target_: str = "peg_torchrl.trainers.common.make_hardware_env"
+    host: str = "192.168.255.1"
+    port: int = 10040
+    clearance_um: Optional[float] = 6.0
+    control_timestep_s: float = 0.01
+    timeout_s: float = 1.0
+    num_envs: Optional[int] = None
+    window: int = DEFAULT_WINDOW
+    eps: float = DEFAULT_EPS
+    history: int = DEFAULT_HISTORY
+    obs_keys: list[str] = field(default_factory=lambda: ["pose", "wrench"])
+
+
+@dataclass
+class PPOLossConfig:
+    """TorchRL ``ClipPPOLoss`` and ``GAE`` on the task reward (``algo=ppo``)."""
+
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    clip_epsilon: float = 0.2
+    entropy_coeff: float = 0.01
+    critic_coeff: float = 1.0
+    loss_critic_type: str = "smooth_l1"
+    normalize_advantage: bool = True
+
+
+@dataclass
+class PPOAlgoConfig:
+    """``algo=ppo``: PPO on the task reward, the RL baseline (Inoue et al. needed >= 100
+    episodes). An iteration rolls out ``episodes_per_iter`` episodes (one batched env, or
+    ``parallel`` worker processes), then runs ``ppo_epochs`` epochs of minibatches."""
+
+    name: str = "ppo"
+    episodes: int = 100
+    episodes_per_iter: int = 1
+    parallel: bool = False
+    ppo_epochs: int = 10
+    minibatch_size: int = 256
+    lr: float = 3e-4
+    max_grad_norm: float = 0.5
+    loss: PPOLossConfig = field(default_factory=PPOLossConfig)
+
+
+@dataclass
+class GAILAlgoConfig:
+    """``algo=gail``: the paper's schedule per iteration: roll out, train the discriminator
+    ``discriminator_iters`` (K) times on balanced random expert/policy batches, relabel the
+    rewards, GAE, ``ppo_epochs`` generator epochs. ``policy_buffer`` keeps that many recent
+    policy transitions for the discriminator (0: the current rollout only, as the paper);
+    ``bc_warm_start_epochs`` BC epochs on the demos before the first episode."""
+
+    name: str = "gail"
+    episodes: int = 20
+    episodes_per_iter: int = 1
+    parallel: bool = False
+    discriminator_iters: int = 100
+    ppo_epochs: int = 10
+    minibatch_size: int = 256
+    lr: float = 3e-4
+    discriminator_lr: float = 1e-3
+    max_grad_norm: float = 0.5
+    policy_buffer: int = 0
+    bc_warm_start_epochs: int = 0
+    bc_lr: float = 1e-3
+    bc_batch_size: int = 256
+    loss: GAILLossConfig = field(default_factory=lambda: GAILLossConfig(discriminator_batch_size=256))
+
+
+@dataclass
+class BCAlgoConfig:
+    """``algo=bc``: cross-entropy on the labelled demos, ``epochs`` at most, validation on
+    ``val_fraction`` of the episodes, early stop after ``patience`` epochs without a better
+    validation loss (the best weights are kept)."""
+
+    name: str = "bc"
+    epochs: int = 200
+    batch_size: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    val_fraction: float = 0.25
+    patience: int = 10
+    loss: BCLossConfig = field(default_factory=BCLossConfig)
+
+
+@dataclass
+class CSVLoggerConfig:
+    """``logger=csv``: ``torchrl.record.loggers.CSVLogger`` into ``<run>/logs``."""
+
+    backend: str = "csv"
+
+
+@dataclass
+class TensorboardLoggerConfig:
+    """``logger=tensorboard``: ``TensorboardLogger`` into ``<run>/logs`` (needs tensorboard)."""
+
+    backend: str = "tensorboard"
+
+
+@dataclass
+class WandbLoggerConfig:
+    """``logger=wandb``: ``WandbLogger`` (needs wandb); ``offline`` unless told otherwise."""
+
+    backend: str = "wandb"
+    project: str = "peg-torchrl"
+    offline: bool = True
+
+
+@dataclass
+class TrainEvalConfig:
+    """Evaluation of the policy on held-out starts: ``episodes`` starts seeded
+    ``seed + j`` (fixed across runs), every ``every`` training episodes (0: only at the
+    end); ``deterministic`` takes the most likely action instead of sampling."""
+
+    episodes: int = 20
+    every: int = 0
+    deterministic: bool = False
+    seed: int = 1_000_000
+
+
+@dataclass
+class CheckpointConfig:
+    """A checkpoint every ``every`` iterations (0: only the last), the ``keep`` newest kept."""
+
+    every: int = 1
+    keep: int = 3
+
+
+@dataclass
+class TrainConfig:
+    """``peg-train``: GAIL (default), BC or PPO on the task; see docs/training.md."""
+
+    env: Any = None
+    algo: Any = None
+    model: Any = None
+    discriminator: Any = None
+    demos: Any = None
+    logger: Any = None
+    seed: int = 0
+    n_demos: int = 8
+    resume: Optional[str] = None
+    threads: int = 1
+    progress: bool = True
+    plots: bool = True
+    eval: TrainEvalConfig = field(default_factory=TrainEvalConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+
+
 def register() -> None:
     cs = ConfigStore.instance()
     cs.store(name="eval_schema", node=EvalConfig)
@@ -311,3 +466,11 @@ def register() -> None:
     cs.store(group="device", name="keyboard_schema", node=KeyboardDeviceConfig)
     cs.store(group="device", name="spacemouse_schema", node=SpaceMouseDeviceConfig)
     cs.store(group="device", name="replay_schema", node=ReplayDeviceConfig)
+    cs.store(name="train_schema", node=TrainConfig)
+    cs.store(group="env", name="hardware_schema", node=HardwareEnvConfig)
+    cs.store(group="algo", name="gail_schema", node=GAILAlgoConfig)
+    cs.store(group="algo", name="bc_schema", node=BCAlgoConfig)
+    cs.store(group="algo", name="ppo_schema", node=PPOAlgoConfig)
+    cs.store(group="logger", name="csv_schema", node=CSVLoggerConfig)
+    cs.store(group="logger", name="tensorboard_schema", node=TensorboardLoggerConfig)
+    cs.store(group="logger", name="wandb_schema", node=WandbLoggerConfig)

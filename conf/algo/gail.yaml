@@ -1,0 +1,23 @@
+# GAIL as the paper runs it on the robot: per episode, roll out the policy, train the
+# discriminator K = discriminator_iters times on balanced random batches (paper: 100-500),
+# score the episode with it, GAE, then ppo_epochs generator epochs over minibatches (the
+# paper steps the generator more often than the discriminator; here that is per sample:
+# every policy sample is used ppo_epochs times, the discriminator sees 256 random samples
+# per side per iteration). About 20 episodes on the robot.
+#   algo.discriminator_iters=300 algo.loss.reward_form=gail|log_d|airl
+#   algo.loss.gradient_penalty=10 algo.loss.absorbing=true algo.bc_warm_start_epochs=20
+#   algo.episodes_per_iter=4 algo.parallel=true algo.policy_buffer=5000
+defaults:
+  - gail_schema
+
+episodes: 20
+discriminator_iters: 100
+ppo_epochs: 10
+minibatch_size: 256
+lr: 3.0e-4
+discriminator_lr: 1.0e-3
+loss:
+  reward_form: airl           # discriminator logit: no survival bias on a task that ends at success
+  gradient_penalty: 0.0
+  absorbing: false
+  discriminator_batch_size: 256   # samples per side per discriminator iteration

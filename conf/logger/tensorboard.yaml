@@ -1,0 +1,3 @@
+# torchrl TensorboardLogger under <run>/logs (pip install tensorboard).
+defaults:
+  - tensorboard_schema

@@ -1,0 +1,121 @@
+"""Checkpoints: one file per iteration, written atomically (temp file, fsync, rename) and
+rotated; each carries the run's config, its hash and the package version, and loading
+refuses a checkpoint made by another config or version with a message naming the
+difference."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any, Optional
+
+import torch
+
+import peg_torchrl
+
+FORMAT = "peg-torchrl-checkpoint"
+FORMAT_VERSION = 1
+_NAME = re.compile(r"^ckpt_(\d{6})\.pt$")
+
+#: Config entries that do not change the training result (excluded from the hash).
+VOLATILE_KEYS = ("resume", "progress", "plots")
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be resumed from (missing, corrupt, other config/version)."""
+
+
+def config_hash(config: dict) -> str:
+    """SHA-256 (16 hex digits) of a resolved config without :data:`VOLATILE_KEYS`."""
+    kept = {k: v for k, v in config.items() if k not in VOLATILE_KEYS}
+    return hashlib.sha256(json.dumps(kept, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def config_diff(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two nested dicts (first 10)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for key in sorted(set(a) | set(b), key=str):
+            if prefix == "" and key in VOLATILE_KEYS:
+                continue
+            name = f"{prefix}{key}"
+            if key not in a or key not in b:
+                out.append(f"{name} (only in {'the checkpoint' if key in a else 'this config'})")
+            else:
+                out += config_diff(a[key], b[key], name + ".")
+        return out[:10]
+    return [] if a == b else [f"{prefix.rstrip('.')}: {a!r} vs {b!r}"]
+
+
+def checkpoint_dir(run_dir) -> Path:
+    return Path(run_dir) / "checkpoints"
+
+
+def list_checkpoints(directory) -> list[Path]:
+    """Checkpoint files of a directory, oldest first."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        return []
+    return sorted(p for p in directory.iterdir() if _NAME.match(p.name))
+
+
+def save_checkpoint(directory, iteration: int, state: dict, config: dict, keep: int = 3) -> Path:
+    """Write ``state`` as checkpoint ``iteration`` (completed iterations) into ``directory``
+    atomically, then delete all but the ``keep`` newest. A crash at any point leaves the
+    previous checkpoints intact (at worst a ``.tmp`` file, ignored and overwritten later)."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"ckpt_{iteration:06d}.pt"
+    tmp = path.with_suffix(".pt.tmp")
+    payload = {"format": FORMAT, "format_version": FORMAT_VERSION, "package_version": peg_torchrl.__version__,
+               "config": config, "config_hash": config_hash(config), "iteration": iteration, "state": state}
+    with open(tmp, "wb") as f:
+        torch.save(payload, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    for old in list_checkpoints(directory)[:-keep]:
+        old.unlink(missing_ok=True)
+    return path
+
+
+def find_checkpoint(path) -> Path:
+    """A checkpoint file, or the newest one of a run dir or of its ``checkpoints/``."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    for directory in (checkpoint_dir(path), path):
+        found = list_checkpoints(directory)
+        if found:
+            return found[-1]
+    raise CheckpointError(f"resume={str(path)!r} is invalid: expected a checkpoint file or a run dir "
+                          "holding checkpoints/ckpt_*.pt")
+
+
+def load_checkpoint(path, config: Optional[dict] = None) -> dict:
+    """Load a checkpoint and check its format, package version and (when ``config`` is
+    given) that it was made with the same config. Raises :class:`CheckpointError`."""
+    path = find_checkpoint(path)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # a truncated or foreign file
+        raise CheckpointError(f"{path}: cannot be read as a checkpoint ({exc})") from exc
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: is not a peg-torchrl checkpoint")
+    if payload["package_version"] != peg_torchrl.__version__:
+        raise CheckpointError(f"{path}: was written by peg-torchrl {payload['package_version']}, this is "
+                              f"{peg_torchrl.__version__}: resume with the version that wrote it")
+    if config is not None and config_hash(config) != payload["config_hash"]:
+        diff = "; ".join(config_diff(payload["config"], config))
+        raise CheckpointError(f"{path}: was made with a different config ({diff}); resume with the run's "
+                              "own config (peg-train resume=RUN_DIR and no other overrides)")
+    payload["path"] = str(path)
+    return payload

@@ -1,0 +1,257 @@
+"""Shared pieces of the trainers: config validation, seeding and RNG states, building the
+env and the networks from a config, rollouts of whole episodes, evaluation."""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Callable
+from typing import Any, Optional
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase, lazy_stack
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, set_exploration_type
+
+from peg_torchrl.evaluation import EpisodeResult, Summary, run_episodes, summarize
+
+ALGOS = ("gail", "bc", "ppo")
+LOGGERS = ("csv", "tensorboard", "wandb")
+
+
+class ConfigError(ValueError):
+    """A config value that cannot be trained with (raised before any training)."""
+
+
+class HardwareUnavailableError(RuntimeError):
+    """``env=hardware`` was asked for; the hardware UDP link is not available yet."""
+
+
+def make_hardware_env(seed: Optional[int] = None, *, host: str, port: int, **kwargs: Any):
+    """``env=hardware``: the robot behind the hardware UDP link, which is not built yet."""
+    raise HardwareUnavailableError(
+        f"env=hardware (controller {host}:{port}) is not available yet: the hardware UDP link to "
+        "the YRC1000 controller is a later piece of work; train with env=sim")
+
+
+def _check(ok: bool, name: str, value: Any, expected: str) -> None:
+    if not ok:
+        raise ConfigError(f"{name}={value!r} is invalid: expected {expected}")
+
+
+def validate_config(cfg: DictConfig) -> None:
+    """Check the values a schema cannot (ranges, names); raise one :class:`ConfigError`
+    naming the setting. Called before anything is built or trained."""
+    algo = cfg.algo
+    _check(algo.name in ALGOS, "algo.name", algo.name, f"one of {ALGOS}")
+    _check(cfg.logger.backend in LOGGERS, "logger.backend", cfg.logger.backend, f"one of {LOGGERS}")
+    _check(cfg.threads >= 1, "threads", cfg.threads, ">= 1")
+    _check(cfg.n_demos >= 1, "n_demos", cfg.n_demos, ">= 1 demonstration")
+    _check(cfg.eval.episodes >= 0, "eval.episodes", cfg.eval.episodes, ">= 0 (0: no evaluation)")
+    _check(cfg.eval.every >= 0, "eval.every", cfg.eval.every, ">= 0 episodes (0: only at the end)")
+    _check(cfg.checkpoint.every >= 0, "checkpoint.every", cfg.checkpoint.every, ">= 0 iterations")
+    _check(cfg.checkpoint.keep >= 1, "checkpoint.keep", cfg.checkpoint.keep, ">= 1 checkpoint")
+    lrs = ["lr"] + (["discriminator_lr", "bc_lr"] if algo.name == "gail" else [])
+    for name in lrs:
+        _check(algo[name] > 0, f"algo.{name}", algo[name], "a learning rate > 0")
+    if algo.name == "bc":
+        _check(algo.epochs >= 1, "algo.epochs", algo.epochs, ">= 1")
+        _check(algo.batch_size >= 1, "algo.batch_size", algo.batch_size, ">= 1")
+        _check(0 <= algo.val_fraction < 1, "algo.val_fraction", algo.val_fraction, "in [0, 1)")
+        _check(algo.patience >= 1, "algo.patience", algo.patience, ">= 1 epoch")
+        return
+    _check(algo.episodes >= 1, "algo.episodes", algo.episodes, ">= 1 training episode")
+    _check(algo.episodes_per_iter >= 1, "algo.episodes_per_iter", algo.episodes_per_iter, ">= 1")
+    _check(algo.ppo_epochs >= 1, "algo.ppo_epochs", algo.ppo_epochs, ">= 1")
+    _check(algo.minibatch_size >= 1, "algo.minibatch_size", algo.minibatch_size, ">= 1")
+    _check(algo.max_grad_norm > 0, "algo.max_grad_norm", algo.max_grad_norm, "> 0")
+    _check(0 <= algo.loss.gamma < 1, "algo.loss.gamma", algo.loss.gamma, "in [0, 1)")
+    if algo.name == "gail":
+        _check(algo.discriminator_iters >= 1, "algo.discriminator_iters (K)", algo.discriminator_iters,
+               ">= 1 (the paper: 100-500)")
+        _check(algo.policy_buffer >= 0, "algo.policy_buffer", algo.policy_buffer, ">= 0 transitions")
+        _check(algo.bc_warm_start_epochs >= 0, "algo.bc_warm_start_epochs", algo.bc_warm_start_epochs,
+               ">= 0")
+        from peg_torchrl.objectives import REWARD_FORMS
+
+        _check(algo.loss.reward_form in REWARD_FORMS, "algo.loss.reward_form", algo.loss.reward_form,
+               f"one of {REWARD_FORMS}")
+        _check(algo.loss.gradient_penalty >= 0, "algo.loss.gradient_penalty", algo.loss.gradient_penalty,
+               ">= 0")
+
+
+# --- seeds and RNG states ------------------------------------------------------------------
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python's, numpy's and torch's global generators."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def rng_state() -> dict:
+    """The global RNG states (python, numpy, torch), for a checkpoint."""
+    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+
+
+def set_rng_state(state: dict) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+
+
+def episode_seed(seed: int, episode: int) -> int:
+    """Seed of the env for training episode ``episode`` of run ``seed``: env starts and
+    wiggle noise depend on (seed, episode) only, so a resumed run sees the same episodes."""
+    return int(np.random.SeedSequence([seed, 7, episode]).generate_state(1)[0])
+
+
+# --- env and networks ----------------------------------------------------------------------
+
+
+def env_kwargs(cfg: DictConfig) -> dict:
+    """``cfg.env`` as keyword arguments of its ``_target_`` (plain containers)."""
+    kwargs = OmegaConf.to_container(cfg.env, resolve=True)
+    kwargs.pop("_target_")
+    return kwargs
+
+
+def build_env(cfg: DictConfig, seed: Optional[int] = None, num_envs: Optional[int] = None,
+              parallel: bool = False) -> EnvBase:
+    """The env of ``cfg.env`` with ``num_envs`` simulations: one process stepping a batch
+    (``parallel=False``) or a TorchRL ``ParallelEnv`` of ``num_envs`` worker processes."""
+    from hydra.utils import get_method
+
+    kwargs = env_kwargs(cfg)
+    target = get_method(cfg.env._target_)
+    if parallel and num_envs and num_envs > 1:
+        kwargs["num_envs"] = None
+        return ParallelEnv(num_envs, _EnvFactory(target, kwargs, seed), mp_start_method="spawn")
+    kwargs["num_envs"] = num_envs
+    return target(seed, **kwargs)
+
+
+class _EnvFactory:
+    """A picklable env constructor for ``ParallelEnv`` workers."""
+
+    def __init__(self, target: Callable, kwargs: dict, seed: Optional[int]):
+        self._target, self._env_kwargs, self._seed = target, kwargs, seed
+
+    def __call__(self):
+        torch.set_num_threads(1)
+        return self._target(self._seed, **self._env_kwargs)
+
+
+def task_config(env: EnvBase):
+    """The :class:`~peg_torchrl.envs.config.TaskConfig` of an env from ``make_env`` (not a
+    ``ParallelEnv``: its simulations live in the workers)."""
+    return env.base_env.config
+
+
+def policy_kwargs(cfg: DictConfig) -> tuple[str, dict]:
+    """``(builder path, keyword arguments)`` of ``cfg.model.policy``."""
+    kwargs = OmegaConf.to_container(cfg.model.policy, resolve=True)
+    target = kwargs.pop("_target_")
+    kwargs.pop("_partial_", None)
+    return target, kwargs
+
+
+def build_networks(cfg: DictConfig, env: EnvBase) -> dict:
+    """Actor, critic and (for GAIL) discriminator from ``cfg.model`` / ``cfg.discriminator``
+    over the env's specs (unbatched)."""
+    from hydra.utils import instantiate
+
+    obs_spec, action_spec = unbatched_specs(env)
+    nets = {"actor": instantiate(cfg.model.policy)(obs_spec, action_spec)}
+    if cfg.algo.name in ("gail", "ppo"):
+        nets["critic"] = instantiate(cfg.model.value)(obs_spec, action_spec)
+    if cfg.algo.name == "gail":
+        nets["discriminator"] = instantiate(cfg.discriminator)(obs_spec, action_spec,
+                                                                absorbing=cfg.algo.loss.absorbing)
+    return nets
+
+
+def unbatched_specs(env: EnvBase):
+    """``(observation_spec, action_spec)`` of one simulation of ``env``."""
+    obs_spec, action_spec = env.observation_spec, env.action_spec
+    for _ in env.batch_size:
+        obs_spec, action_spec = obs_spec[0], action_spec[0]
+    return obs_spec, action_spec
+
+
+# --- rollouts and evaluation -----------------------------------------------------------------
+
+
+def rollout_episodes(env: EnvBase, policy: TensorDictModuleBase, seed: int,
+                     keys: Optional[list] = None) -> TensorDictBase:
+    """One whole episode per simulation of ``env`` (reseeded with ``seed`` first), sampled
+    from ``policy``: a tensordict ``[B, T]`` (``T`` the longest episode) with a ``("collector",
+    "mask")`` entry that is true on the steps of each simulation's first episode.
+
+    ``keys``: entries to keep (root and ``"next"``), all when ``None``.
+    """
+    env.set_seed(seed)
+    td = env.reset()
+    if not td.batch_size:
+        td = td.unsqueeze(0)
+        unbatched = True
+    else:
+        unbatched = False
+    n = td.batch_size[0]
+    finished = torch.zeros(n, dtype=torch.bool)
+    steps = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        while not bool(finished.all()):
+            td = policy(td)
+            step_in = td.squeeze(0) if unbatched else td
+            out, nxt = env.step_and_maybe_reset(step_in)
+            if unbatched:
+                out, nxt = out.unsqueeze(0), nxt.unsqueeze(0)
+            mask = ~finished
+            finished = finished | out.get(("next", "done")).reshape(n)
+            kept = out.select(*keys, strict=False) if keys is not None else out.copy()
+            kept.set(("collector", "mask"), mask.clone())
+            steps.append(kept)
+            td = nxt
+    return lazy_stack(steps, dim=1).contiguous()
+
+
+def flatten_valid(rollout: TensorDictBase) -> TensorDictBase:
+    """The masked steps of a ``[B, T]`` rollout as one batch ``[N]``."""
+    return rollout[rollout.get(("collector", "mask"))]
+
+
+def episode_stats(rollout: TensorDictBase, control_timestep_s: float) -> list[dict]:
+    """Per simulation of a ``[B, T]`` rollout: success, insertion time (s; the episode length
+    when it failed) and task return."""
+    mask = rollout.get(("collector", "mask"))
+    reward_key = ("next", "task_reward")
+    if reward_key not in rollout.keys(True):
+        reward_key = ("next", "reward")
+    out = []
+    for b in range(mask.shape[0]):
+        ep = rollout[b][mask[b]]
+        out.append({"success": bool(ep.get(("next", "terminated"))[-1]),
+                    "insertion_time_s": ep.batch_size[0] * control_timestep_s,
+                    "task_return": float(ep.get(reward_key).sum())})
+    return out
+
+
+def evaluate(env: EnvBase, actor: TensorDictModuleBase, n_episodes: int, seed: int,
+             deterministic: bool = False,
+             progress: Optional[Callable[[EpisodeResult], None]] = None) -> Summary:
+    """``n_episodes`` episodes of ``actor`` on fixed starts: episode ``j`` runs on an env
+    seeded ``seed + j`` and samples actions from a torch generator seeded ``seed + j``
+    (forked, so the caller's RNG stream is untouched): the same starts for every policy
+    and every run. ``deterministic`` takes the most likely action instead."""
+    dt = task_config(env).episode.control_timestep_s
+    kind = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    results = []
+    with torch.random.fork_rng(devices=[]), set_exploration_type(kind):
+        for j in range(n_episodes):
+            env.set_seed(seed + j)
+            torch.manual_seed(seed + j)
+            results += run_episodes(env, actor, 1, dt, progress)
+    return summarize(results)

@@ -1,0 +1,219 @@
+"""``train``: one ``peg-train`` run from a composed config: validate, demos, env, networks,
+the algorithm's iterations with logging and checkpoints, final evaluation, export, plots."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Optional
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from peg_torchrl.trainers.checkpoint import (
+    CheckpointError,
+    checkpoint_dir,
+    find_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from peg_torchrl.trainers.common import (
+    build_env,
+    build_networks,
+    evaluate,
+    policy_kwargs,
+    rng_state,
+    seed_everything,
+    set_rng_state,
+    task_config,
+    unbatched_specs,
+    validate_config,
+)
+from peg_torchrl.trainers.export import export_policy
+from peg_torchrl.trainers.logging import (
+    make_logger,
+    moving_average,
+    plot_learning_curves,
+    trim_csv_scalars,
+    write_history,
+)
+
+
+def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
+    """Record the default scripted demos into ``demos.path`` when it holds fewer than
+    ``n_demos`` (scripted source only), then load them windowed by ``env``'s transforms.
+    Errors (another clearance or control rate, no successful episode) name the dataset."""
+    from peg_torchrl.data import DemoDataError, ensure_demos, load_demos, read_demos
+
+    path = Path(cfg.demos.path)
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    if cfg.demos.source == "scripted":
+        expert = OmegaConf.to_container(cfg.demos.expert, resolve=True)
+        expert.pop("_target_", None)
+        config = task_config(env)
+        # One dataset per path, whatever the run's seed: demos are recorded with seeds 0, 1, ...
+        ensure_demos(path, cfg.n_demos, seed=0, clearance_um=config.geometry.clearance_um,
+                     task=config.to_dict(), epsilon=expert.pop("epsilon"), expert=expert,
+                     only_success=cfg.demos.only_success, max_attempts=cfg.demos.max_attempts,
+                     progress=cfg.progress)
+    meta = read_demos(path, env=env).meta
+    if not any(ep.get("success") for ep in meta["episodes"]):
+        raise DemoDataError(path / "meta.json", "episodes", f"none of the {len(meta['episodes'])} "
+                            "demonstrations inserts the peg: expected at least one successful episode")
+    return load_demos(path, env=env)[:], path
+
+
+def _resolve_resume(cfg: DictConfig, user_overrides: Optional[list[str]]):
+    """``(config to run, checkpoint payload)`` for ``cfg.resume``: the checkpoint's own
+    config when no other override was given, else the composed config (which must match)."""
+    if not cfg.resume:
+        return cfg, None
+    other = [o for o in (user_overrides or []) if not o.split("=", 1)[0].lstrip("+~").startswith(
+        ("resume", "hydra.", "progress", "plots"))]
+    path = find_checkpoint(cfg.resume)
+    if other or user_overrides is None:
+        composed = OmegaConf.to_container(cfg, resolve=True)
+        payload = load_checkpoint(path, composed)
+        return cfg, payload
+    payload = load_checkpoint(path)
+    stored = OmegaConf.create(payload["config"])
+    stored.resume, stored.progress, stored.plots = cfg.resume, cfg.progress, cfg.plots
+    return stored, payload
+
+
+def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
+          base_dir: Optional[Path] = None) -> dict:
+    """Run (or, with ``cfg.resume``, continue) a training run writing into ``run_dir``.
+
+    ``user_overrides``: the command line's overrides (``resume=X`` alone continues with the
+    checkpoint's config; with others the composed config must equal the checkpoint's).
+    ``base_dir``: where relative data paths (``demos.path``) are resolved (default: cwd).
+    Returns the final metrics (also written to ``<run_dir>/metrics.json``)."""
+    cfg, payload = _resolve_resume(cfg, user_overrides)
+    validate_config(cfg)
+    torch.set_num_threads(cfg.threads)
+    run_dir = Path(run_dir)
+    if payload is not None:
+        run_dir = Path(payload["path"]).parent.parent
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config = OmegaConf.to_container(cfg, resolve=True)
+    seed_everything(cfg.seed)
+
+    algo_cfg = cfg.algo
+    n_train = None if algo_cfg.name == "bc" else algo_cfg.episodes_per_iter
+    eval_env = build_env(cfg, seed=cfg.eval.seed)  # also the first check of env=...
+    dt = task_config(eval_env).episode.control_timestep_s
+    demos, demo_path = None, None
+    if algo_cfg.name in ("gail", "bc"):
+        demos, demo_path = prepare_demos(cfg, eval_env, base_dir)
+    train_env = None
+    if n_train is not None:
+        train_env = build_env(cfg, seed=cfg.seed, num_envs=n_train, parallel=algo_cfg.parallel)
+    nets = build_networks(cfg, eval_env)
+    algo = _make_algorithm(cfg, train_env, nets, dt, demos)
+
+    history: list[dict] = []
+    start = 0
+    if payload is not None:
+        algo.load_state_dict(payload["state"]["algo"])
+        set_rng_state(payload["state"]["rng"])
+        history = payload["state"]["history"]
+        start = payload["iteration"]
+        print(f"resuming {run_dir} from {payload['path']} (iteration {start} of {algo.n_iterations})")
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    log_dir = run_dir / "logs"
+    if payload is not None and cfg.logger.backend == "csv":
+        trim_csv_scalars(log_dir, history[-1]["step"] if history else -1)
+    logger = make_logger(cfg.logger, log_dir, algo.name)
+
+    from tqdm import tqdm
+
+    unit = "epoch" if algo.name == "bc" else "episode"
+    total = algo.n_iterations if algo.name == "bc" else algo_cfg.episodes
+    bar = tqdm(total=total, initial=history[-1]["step"] if history else 0, desc=f"peg-train {algo.name}",
+               unit=unit, disable=not cfg.progress or None)
+    times = [e["insertion_time_s"] for row in history for e in row.get("episodes", [])]
+    t0 = time.time()
+    it = start
+    while it < algo.n_iterations and not getattr(algo, "done", False):
+        metrics = algo.iteration(it)
+        it += 1
+        episodes = metrics.get("episodes", [])
+        step = it if algo.name == "bc" else min(it * algo_cfg.episodes_per_iter, algo_cfg.episodes)
+        row = {"iteration": it, "step": step, **metrics}
+        if episodes:
+            times += [e["insertion_time_s"] for e in episodes]
+            row["success"] = sum(e["success"] for e in episodes) / len(episodes)
+            row["insertion_time_s"] = sum(e["insertion_time_s"] for e in episodes) / len(episodes)
+            row["insertion_time_ma5_s"] = moving_average(times)[-1]
+        if algo.name != "bc" and cfg.eval.every and cfg.eval.episodes and step % cfg.eval.every == 0:
+            summary = evaluate(eval_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed,
+                               cfg.eval.deterministic)
+            row.update(eval_success_rate=summary.success_rate,
+                       eval_insertion_time_mean_s=summary.insertion_time_mean_s)
+        row["wall_s"] = (history[-1]["wall_s"] if history else 0.0) + time.time() - t0
+        t0 = time.time()
+        history.append(row)
+        for key, value in row.items():
+            if isinstance(value, (int, float)) and key not in ("iteration", "step"):
+                logger.log_scalar(key, float(value), step=step)
+        last = (it >= algo.n_iterations) or getattr(algo, "done", False)
+        if (cfg.checkpoint.every and it % cfg.checkpoint.every == 0) or last:
+            state = {"algo": algo.state_dict(), "rng": rng_state(), "history": history}
+            save_checkpoint(checkpoint_dir(run_dir), it, state, config, keep=cfg.checkpoint.keep)
+        write_history(run_dir / "metrics.jsonl", history)
+        bar.update(step - bar.n)
+        post = {k: f"{row[k]:.2f}" for k in ("success", "insertion_time_s", "loss_bc", "val_accuracy")
+                if k in row}
+        bar.set_postfix(post)
+    bar.close()
+    if hasattr(logger, "experiment") and hasattr(logger.experiment, "files"):
+        for f in logger.experiment.files.values():
+            f.close()
+
+    result = {"algo": algo.name, "run_dir": str(run_dir), "iterations": it,
+              "demos": str(demo_path) if demo_path else None,
+              "train_wall_s": history[-1]["wall_s"] if history else 0.0}
+    line = f"{algo.name}: trained {history[-1]['step'] if history else 0} {unit}s"
+    if cfg.eval.episodes:
+        summary = evaluate(eval_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed, cfg.eval.deterministic)
+        result["eval"] = summary.to_dict()
+        line += f"; {cfg.eval.episodes} held-out episodes: {summary.line()}"
+    obs_spec, action_spec = unbatched_specs(eval_env)
+    builder, kwargs = policy_kwargs(cfg)
+    env_info = {k: config["env"].get(k) for k in ("clearance_um", "window", "eps", "history", "obs_keys")}
+    env_info["control_timestep_s"] = dt
+    export_policy(run_dir / "policy.pt", nets["actor"], builder, kwargs, obs_spec, action_spec.shape[-1],
+                  env=env_info, metrics=result.get("eval", {}))
+    result["policy"] = str(run_dir / "policy.pt")
+    if cfg.plots:
+        plot = plot_learning_curves(history, run_dir / "learning_curves.png",
+                                    title=f"{algo.name}, seed {cfg.seed}")
+        result["plot"] = str(plot) if plot else None
+    tmp = run_dir / "metrics.json.tmp"
+    tmp.write_text(json.dumps({"config": config, **result, "history": history}, indent=2, default=str))
+    os.replace(tmp, run_dir / "metrics.json")
+    print(line)
+    print(f"run dir {run_dir}: policy.pt, metrics.json, checkpoints/")
+    for env in (eval_env, train_env):
+        if env is not None and not env.is_closed:
+            env.close()
+    return result
+
+
+def _make_algorithm(cfg, train_env, nets, dt, demos):
+    from peg_torchrl.trainers.bc import BCTrainer
+    from peg_torchrl.trainers.gail import GAILTrainer
+    from peg_torchrl.trainers.ppo import PPOTrainer
+
+    if cfg.algo.name == "gail":
+        return GAILTrainer(cfg.algo, train_env, nets, dt, cfg.seed, demos)
+    if cfg.algo.name == "ppo":
+        return PPOTrainer(cfg.algo, train_env, nets, dt, cfg.seed)
+    return BCTrainer(cfg.algo, nets, demos)
+
+
+__all__ = ["CheckpointError", "prepare_demos", "train"]

@@ -1,0 +1,327 @@
+"""peg-train: config validation, GAIL/BC/PPO smoke runs, the discriminator reward in the PPO
+batch, options, checkpoints (atomic, rotated, refused on mismatch), export, learning."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_module
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ConfigKeyError, ValidationError
+
+import peg_torchrl
+from peg_torchrl.conf_schema import register
+from peg_torchrl.data import DemoDataError, record_scripted
+from peg_torchrl.trainers import (
+    CheckpointError,
+    ConfigError,
+    GAILTrainer,
+    HardwareUnavailableError,
+    build_env,
+    evaluate,
+    load_checkpoint,
+    load_policy,
+    read_policy_file,
+    train,
+)
+from peg_torchrl.trainers.checkpoint import list_checkpoints, save_checkpoint
+from peg_torchrl.trainers.common import build_networks, seed_everything
+from peg_torchrl.trainers.logging import make_logger
+from peg_torchrl.trainers.run import prepare_demos
+
+register()
+torch.set_num_threads(1)
+
+PEG_TRAIN = str(Path(sys.executable).parent / "peg-train")
+# 50 µm, a 3 mm deep hole, 2.5 s episodes (experiment=smoke): the expert inserts in ~1.2 s,
+# a uniformly random policy (mean force 3.5 N down) needs ~3.5 s and never makes it.
+QUIET = ["progress=false", "plots=false"]
+
+
+def compose_train(overrides):
+    with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    """4 scripted demos of the smoke task, recorded once for the module."""
+    path = tmp_path_factory.mktemp("demos") / "smoke"
+    cfg = compose_train(["experiment=smoke", f"demos.path={path}", *QUIET])
+    env = build_env(cfg)
+    prepare_demos(cfg, env)
+    return path
+
+
+#: The task of experiment=smoke without its GAIL settings (for algo=bc / algo=ppo).
+SMOKE_ENV = ["env.clearance_um=50", "env.task.geometry.hole_depth_mm=3", "env.task.episode.time_limit_s=2.5",
+             "n_demos=4"]
+
+
+def smoke(demos, *extra):
+    """experiment=smoke (GAIL) with ``extra``; with ``algo=bc`` the same task for BC."""
+    if "algo=bc" in extra:
+        return compose_train([*SMOKE_ENV, f"demos.path={demos}", "eval.episodes=2", *QUIET, *extra])
+    return compose_train(["experiment=smoke", f"demos.path={demos}", "eval.episodes=2", "algo.episodes=2",
+                          *QUIET, *extra])
+
+
+# --- composition and validation -------------------------------------------------------------
+
+
+def test_default_config_is_the_paper_gail_run():
+    cfg = compose_train([])
+    assert cfg.algo.name == "gail" and cfg.algo.episodes == 20 and cfg.n_demos == 8
+    assert cfg.algo.discriminator_iters == 100 and cfg.env.clearance_um is None
+    assert cfg.logger.backend == "csv" and cfg.seed == 0
+    for algo in ("bc", "ppo"):
+        assert compose_train([f"algo={algo}"]).algo.name == algo
+
+
+@pytest.mark.parametrize("override, error", [
+    ("algo=sac", ConfigCompositionException),
+    ("env=mars", ConfigCompositionException),
+    ("logger=mlflow", ConfigCompositionException),
+    ("algo.discriminator_iter=3", (ConfigCompositionException, ConfigKeyError)),
+    ("algo.discriminator_iters=many", (ConfigCompositionException, ValidationError)),
+    ("seed=zero", (ConfigCompositionException, ValidationError)),
+    ("algo=bc algo.discriminator_iters=3", (ConfigCompositionException, ConfigKeyError)),
+])
+def test_typos_unknown_names_and_wrong_types_fail_at_composition(override, error):
+    with pytest.raises(error):
+        compose_train(override.split())
+
+
+@pytest.mark.parametrize("override, match", [
+    ("algo.discriminator_iters=0", r"algo.discriminator_iters \(K\)=0 is invalid: expected >= 1"),
+    ("algo.lr=-0.001", r"algo.lr=-0.001 is invalid: expected a learning rate > 0"),
+    ("algo.discriminator_lr=0", r"algo.discriminator_lr=0.0 is invalid"),
+    ("algo.loss.reward_form=exp", r"algo.loss.reward_form='exp' is invalid"),
+    ("algo.episodes=0", r"algo.episodes=0 is invalid"),
+    ("algo=bc algo.lr=-1", r"algo.lr=-1.0 is invalid"),
+])
+def test_bad_values_fail_before_training_naming_the_setting(tmp_path, override, match):
+    cfg = compose_train(["experiment=smoke", *QUIET, *override.split()]) if "bc" not in override \
+        else compose_train([*QUIET, *override.split()])
+    with pytest.raises(ConfigError, match=match):
+        train(cfg, tmp_path)
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_env_hardware_composes_and_stops_before_training(tmp_path):
+    cfg = compose_train(["env=hardware", *QUIET])
+    assert cfg.env.port == 10040
+    with pytest.raises(HardwareUnavailableError, match="env=hardware.*not available yet.*hardware UDP link"):
+        train(cfg, tmp_path)
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_demos_of_another_clearance_are_refused(demos, tmp_path):
+    cfg = smoke(demos, "env.clearance_um=25")
+    with pytest.raises(DemoDataError, match="clearance_um.*50 µm.*25 µm"):
+        train(cfg, tmp_path)
+
+
+def test_demo_set_without_a_success_is_refused(tmp_path):
+    path = tmp_path / "failed"
+    record_scripted(path, 1, clearance_um=50.0, task={"geometry": {"hole_depth_mm": 3.0},
+                                                     "episode": {"time_limit_s": 0.2}},
+                    only_success=False, progress=False)
+    cfg = compose_train(["experiment=smoke", f"demos.path={path}", "n_demos=1",
+                         "env.task.episode.time_limit_s=0.2", *QUIET])
+    with pytest.raises(DemoDataError, match="expected at least one successful episode"):
+        train(cfg, tmp_path / "run")
+
+
+def test_missing_logger_package_is_a_clear_error(tmp_path):
+    pytest.importorskip("torchrl")
+    try:
+        import torch.utils.tensorboard  # noqa: F401
+        pytest.skip("tensorboard is installed")
+    except ImportError:
+        pass
+    cfg = compose_train(["logger=tensorboard"])
+    with pytest.raises(ImportError, match="logger=tensorboard needs the 'tensorboard' package"):
+        make_logger(cfg.logger, tmp_path, "gail")
+
+
+# --- runs -------------------------------------------------------------------------------------
+
+
+def test_gail_smoke_run_writes_everything(demos, tmp_path):
+    cfg = smoke(demos, "algo.episodes=3", "checkpoint.keep=2", "plots=true", "algo.discriminator_iters=2")
+    result = train(cfg, tmp_path)
+    names = [p.name for p in list_checkpoints(tmp_path / "checkpoints")]
+    assert names == ["ckpt_000002.pt", "ckpt_000003.pt"]
+    assert not list((tmp_path / "checkpoints").glob("*.tmp"))
+    assert (tmp_path / "learning_curves.png").stat().st_size > 0
+    history = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [row["step"] for row in history] == [1, 2, 3]
+    for key in ("generator_reward", "loss_discriminator", "expert_accuracy", "policy_accuracy",
+                "loss_objective", "loss_critic", "entropy", "success", "insertion_time_s",
+                "insertion_time_ma5_s"):
+        assert all(math.isfinite(row[key]) for row in history), key
+    times = [row["insertion_time_s"] for row in history]
+    assert history[-1]["insertion_time_ma5_s"] == pytest.approx(sum(times) / 3)
+    rows = (tmp_path / "logs" / "gail" / "scalars" / "loss_discriminator.csv").read_text().splitlines()
+    assert [int(r.split(",")[0]) for r in rows] == [1, 2, 3]
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["eval"]["n_episodes"] == 2
+    assert result["eval"]["success_rate"] == metrics["eval"]["success_rate"]
+    assert metrics["config"]["algo"]["discriminator_iters"] == 2
+
+
+def test_exported_policy_loads_without_hydra_and_matches(demos, tmp_path):
+    cfg = smoke(demos, "algo=bc", "algo.epochs=2", "eval.episodes=0")
+    train(cfg, tmp_path)
+    info = read_policy_file(tmp_path / "policy.pt")
+    assert info["builder"] == "peg_torchrl.modules.make_conv_actor" and info["env"]["clearance_um"] == 50.0
+    actor = load_policy(tmp_path / "policy.pt", deterministic=True)
+    ckpt = load_checkpoint(tmp_path)
+    state = ckpt["state"]["algo"]["best_state"]
+    assert all(torch.equal(actor.state_dict()[k], v) for k, v in state.items())
+    env = build_env(cfg, seed=0)
+    td = actor(env.reset())
+    assert td["action"].shape == (4,) and td["action"].sum() == 1
+
+
+def test_bc_validation_split_and_early_stopping(demos, tmp_path):
+    cfg = smoke(demos, "algo=bc", "algo.epochs=200", "algo.patience=2", "algo.lr=0.05", "eval.episodes=0")
+    result = train(cfg, tmp_path)
+    history = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert result["iterations"] < 200  # stopped early
+    best = min(row["val_loss_bc"] for row in history)
+    assert history[-1]["best_val_loss_bc"] == best
+    assert all("val_accuracy" in row for row in history)
+
+
+def test_ppo_smoke_run_through_the_peg_train_command(tmp_path):
+    import subprocess
+
+    cmd = [PEG_TRAIN, "algo=ppo", "algo.episodes=2", "algo.ppo_epochs=1", "env.clearance_um=50",
+           "env.task.geometry.hole_depth_mm=3", "env.task.episode.time_limit_s=1", "eval.episodes=1",
+           "progress=false", f"hydra.run.dir={tmp_path}"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "ppo: trained 2 episodes; 1 held-out episodes: success" in out.stdout
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["demos"] is None and len(metrics["history"]) == 2
+    assert (tmp_path / "policy.pt").exists() and (tmp_path / ".hydra" / "config.yaml").exists()
+
+
+# --- GAIL internals -----------------------------------------------------------------------------
+
+
+def _gail_trainer(demos, *extra):
+    cfg = smoke(demos, *extra)
+    seed_everything(0)
+    env = build_env(cfg, seed=0)
+    expert, _ = prepare_demos(cfg, env)
+    train_env = build_env(cfg, seed=0, num_envs=cfg.algo.episodes_per_iter, parallel=cfg.algo.parallel)
+    nets = build_networks(cfg, env)
+    return GAILTrainer(cfg.algo, train_env, nets, 0.01, 0, expert), nets
+
+
+def test_discriminator_reward_replaces_the_task_reward_in_the_ppo_batch(demos):
+    trainer, nets = _gail_trainer(demos, "algo.discriminator_iters=2", "algo.ppo_epochs=1")
+    seen = []
+    update = trainer.ppo_update
+    trainer.ppo_update = lambda batch: (seen.append(batch.clone()), update(batch))[1]
+    trainer.iteration(0)
+    (batch,) = seen
+    with torch.no_grad():
+        logit = nets["discriminator"](batch.select("observation", "action"))["d_logit"]
+    assert torch.allclose(batch["next", "reward"], logit)  # airl form: the logit
+    task = batch["next", "task_reward"]
+    assert torch.allclose(task[:-1], torch.full_like(task[:-1], -0.01))  # time cost 1/s
+    assert not torch.allclose(batch["next", "reward"], task)
+    assert "advantage" in batch.keys() and "value_target" in batch.keys()
+
+
+@pytest.mark.parametrize("option, check", [
+    ("algo.loss.gradient_penalty=10", lambda m, t: m["gradient_penalty"] > 0),
+    ("algo.loss.reward_form=gail", lambda m, t: m["generator_reward"] > 0),
+    ("algo.loss.reward_form=log_d", lambda m, t: m["generator_reward"] < 0),
+    ("algo.loss.absorbing=true", lambda m, t: "absorbing" in t.discriminator.in_keys),
+    ("algo.bc_warm_start_epochs=3 algo.bc_lr=0.01",
+     lambda m, t: m["warm_start_loss_bc"] < 1.0 and m["entropy"] < 1.2),
+    ("algo.episodes_per_iter=2", lambda m, t: len(m["episodes"]) == 2 and t.env.batch_size == (2,)),
+    ("algo.policy_buffer=1000", lambda m, t: len(t.policy_buffer) == sum(
+        round(e["insertion_time_s"] / 0.01) for e in m["episodes"])),
+])
+def test_gail_options_have_their_effect(demos, option, check):
+    trainer, _ = _gail_trainer(demos, "algo.discriminator_iters=2", "algo.ppo_epochs=1",
+                               "env.task.episode.time_limit_s=0.5", *option.split())
+    metrics = trainer.iteration(0)
+    assert check(metrics, trainer), metrics
+
+
+def test_parallel_envs_roll_out_in_worker_processes(demos):
+    from torchrl.envs import ParallelEnv
+
+    trainer, _ = _gail_trainer(demos, "algo.discriminator_iters=1", "algo.ppo_epochs=1", "algo.parallel=true",
+                               "algo.episodes_per_iter=2", "env.task.episode.time_limit_s=0.3")
+    try:
+        assert isinstance(trainer.env, ParallelEnv)
+        metrics = trainer.iteration(0)
+        assert len(metrics["episodes"]) == 2
+        assert all(e["insertion_time_s"] == pytest.approx(0.3) for e in metrics["episodes"])
+    finally:
+        trainer.env.close()
+
+
+# --- checkpoints ----------------------------------------------------------------------------------
+
+
+def test_checkpoint_of_another_config_or_version_is_refused(demos, tmp_path, monkeypatch):
+    tiny = ["algo.episodes=1", "eval.episodes=0", "algo.ppo_epochs=1"]
+    train(smoke(demos, *tiny, "algo.discriminator_iters=1"), tmp_path)
+    other = smoke(demos, *tiny, "algo.discriminator_iters=3", f"resume={tmp_path}")
+    with pytest.raises(CheckpointError, match=r"different config \(algo.discriminator_iters: 1 vs 3\)"):
+        train(other, tmp_path / "x", user_overrides=["algo.discriminator_iters=3", f"resume={tmp_path}"])
+    monkeypatch.setattr(peg_torchrl, "__version__", "9.9.9")
+    with pytest.raises(CheckpointError, match="written by peg-torchrl 0.1.0, this is 9.9.9"):
+        load_checkpoint(tmp_path)
+
+
+def test_a_crash_while_writing_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+    good = save_checkpoint(tmp_path, 1, {"w": torch.ones(3)}, {"seed": 0})
+
+    def crash(obj, f, *args, **kwargs):
+        f.write(b"half a checkpoint")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", crash)
+    with pytest.raises(OSError, match="disk full"):
+        save_checkpoint(tmp_path, 2, {"w": torch.zeros(3)}, {"seed": 0})
+    monkeypatch.undo()
+    assert list_checkpoints(tmp_path) == [good]
+    assert torch.equal(load_checkpoint(tmp_path)["state"]["w"], torch.ones(3))
+
+
+# --- learning on an easy clearance ------------------------------------------------------------------
+
+
+def _untrained_success(cfg) -> float:
+    seed_everything(cfg.seed)
+    env = build_env(cfg, seed=cfg.eval.seed)
+    actor = build_networks(cfg, env)["actor"]
+    return evaluate(env, actor, cfg.eval.episodes, cfg.eval.seed).success_rate
+
+
+def test_bc_improves_success_over_the_untrained_policy(demos, tmp_path):
+    cfg = smoke(demos, "algo=bc", "algo.epochs=30", "algo.lr=3e-3", "eval.episodes=6")
+    before = _untrained_success(cfg)
+    after = train(cfg, tmp_path)["eval"]["success_rate"]
+    assert before <= 1 / 6 and after >= before + 0.5, (before, after)
+
+
+def test_gail_improves_success_over_the_untrained_policy(demos, tmp_path):
+    cfg = smoke(demos, "algo.episodes=8", "algo.episodes_per_iter=2", "algo.discriminator_iters=20",
+                "algo.ppo_epochs=15", "algo.lr=2e-3", "eval.episodes=6", "checkpoint.every=0")
+    before = _untrained_success(cfg)
+    after = train(cfg, tmp_path)["eval"]["success_rate"]
+    assert before <= 1 / 6 and after >= before + 1 / 3, (before, after)
