@@ -198,17 +198,20 @@ def test_bc_validation_split_and_early_stopping(demos, tmp_path):
     assert all("val_accuracy" in row for row in history)
 
 
-def test_ppo_smoke_run_through_the_peg_train_command(tmp_path):
+@pytest.mark.parametrize("algo, extra, trained", [
+    ("ppo", ["algo.episodes=2", "algo.ppo_epochs=1"], "ppo: trained 2 episodes"),
+    ("bc", ["algo.epochs=2"], "bc: trained 2 epochs"),
+])
+def test_smoke_run_through_the_peg_train_command(demos, tmp_path, algo, extra, trained):
     import subprocess
 
-    cmd = [PEG_TRAIN, "algo=ppo", "algo.episodes=2", "algo.ppo_epochs=1", "env.clearance_um=50",
-           "env.task.geometry.hole_depth_mm=3", "env.task.episode.time_limit_s=1", "eval.episodes=1",
-           "progress=false", f"hydra.run.dir={tmp_path}"]
+    cmd = [PEG_TRAIN, f"algo={algo}", *extra, *SMOKE_ENV, "env.task.episode.time_limit_s=1",
+           f"demos.path={demos}", "eval.episodes=1", "progress=false", f"hydra.run.dir={tmp_path}"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
-    assert "ppo: trained 2 episodes; 1 held-out episodes: success" in out.stdout
+    assert f"{trained}; 1 held-out episodes: success" in out.stdout
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert metrics["demos"] is None and len(metrics["history"]) == 2
+    assert (metrics["demos"] is None) == (algo == "ppo") and len(metrics["history"]) == 2
     assert (tmp_path / "policy.pt").exists() and (tmp_path / ".hydra" / "config.yaml").exists()
 
 

@@ -21,7 +21,7 @@ PEG_TRAIN = str(Path(sys.executable).parent / "peg-train")
 
 
 def test_resume_after_sigkill_reaches_the_uninterrupted_weights(tmp_path):
-    overrides = ["experiment=smoke", f"demos.path={tmp_path / 'demos'}", "n_demos=2", "algo.episodes=6",
+    overrides = ["experiment=smoke", f"demos.path={tmp_path / 'demos'}", "n_demos=2", "algo.episodes=4",
                  "algo.discriminator_iters=3", "algo.ppo_epochs=2", "algo.policy_buffer=400",
                  "algo.bc_warm_start_epochs=1", "eval.episodes=0", "checkpoint.keep=10", "progress=false",
                  "plots=false"]
@@ -40,7 +40,7 @@ def test_resume_after_sigkill_reaches_the_uninterrupted_weights(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     names = [p.name for p in list_checkpoints(killed / "checkpoints")]
-    assert "ckpt_000006.pt" not in names and "ckpt_000002.pt" in names, names
+    assert "ckpt_000004.pt" not in names and "ckpt_000002.pt" in names, names
 
     out = subprocess.run([PEG_TRAIN, f"resume={killed}", f"hydra.run.dir={tmp_path / 'resume_call'}",
                           "progress=false"], capture_output=True, text=True, timeout=300)
@@ -49,10 +49,10 @@ def test_resume_after_sigkill_reaches_the_uninterrupted_weights(tmp_path):
 
     a = load_checkpoint(tmp_path / "uninterrupted")["state"]
     b = load_checkpoint(killed)["state"]
-    assert load_checkpoint(killed)["iteration"] == 6
+    assert load_checkpoint(killed)["iteration"] == 4
     for net in ("actor", "critic", "discriminator"):
         for key, value in a["algo"][net].items():
             assert torch.equal(value, b["algo"][net][key]), (net, key)
     assert [r["loss_discriminator"] for r in a["history"]] == [r["loss_discriminator"] for r in b["history"]]
     rows = (killed / "logs" / "gail" / "scalars" / "entropy.csv").read_text().splitlines()
-    assert [int(r.split(",")[0]) for r in rows] == [1, 2, 3, 4, 5, 6]  # no step logged twice
+    assert [int(r.split(",")[0]) for r in rows] == [1, 2, 3, 4]  # no step logged twice

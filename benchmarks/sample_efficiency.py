@@ -1,0 +1,204 @@
+"""The paper's experiment in simulation: GAIL, BC and PPO at 6 µm from 8 scripted demos,
+several seeds, success rate and mean insertion time on fixed held-out starts vs training
+episode; writes ``docs/results.md`` and ``docs/results.png``.
+
+    python benchmarks/sample_efficiency.py                    # the full experiment (long)
+    python benchmarks/sample_efficiency.py --seeds 0 1 --episodes 10 --ppo-episodes 10 \
+        --eval-every 5 --eval-episodes 5                      # a reduced run
+
+Each (algo, seed) is one ``peg-train`` run (``train()`` through Hydra's compose API) in
+``outputs/benchmarks/sample_efficiency/<algo>_seed<k>``; the untrained policy of each seed
+is evaluated on the same starts as episode 0. BC needs no env episode: its point is at 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "outputs" / "benchmarks" / "sample_efficiency"
+T95 = {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31, 9: 2.26}
+
+
+def compose(overrides):
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_module
+
+    with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
+        return hydra_compose(config_name="config", overrides=overrides)
+
+
+def untrained(cfg) -> dict:
+    from peg_torchrl.trainers import build_env, evaluate
+    from peg_torchrl.trainers.common import build_networks, seed_everything
+
+    seed_everything(cfg.seed)
+    env = build_env(cfg, seed=cfg.eval.seed)
+    summary = evaluate(env, build_networks(cfg, env)["actor"], cfg.eval.episodes, cfg.eval.seed)
+    env.close()
+    return {"step": 0, "success": summary.success_rate, "time": summary.insertion_time_mean_s}
+
+
+def run(algo: str, seed: int, args) -> dict:
+    from peg_torchrl.trainers import train
+
+    over = [f"algo={algo}", f"seed={seed}", "progress=false", f"eval.episodes={args.eval_episodes}",
+            f"demos.path={args.demos}", "n_demos=8", "env.clearance_um=6.0", "checkpoint.keep=1"]
+    if algo != "bc":
+        episodes = args.ppo_episodes if algo == "ppo" else args.episodes
+        over += [f"algo.episodes={episodes}", f"eval.every={args.eval_every}"]
+    cfg = compose(over)
+    curve = [untrained(cfg)] if algo != "bc" else []
+    t0 = time.time()
+    result = train(cfg, OUT / f"{algo}_seed{seed}")
+    wall = time.time() - t0
+    for row in result.get("history", []) or json.loads((OUT / f"{algo}_seed{seed}" / "metrics.json")
+                                                      .read_text())["history"]:
+        if "eval_success_rate" in row:
+            curve.append({"step": row["step"], "success": row["eval_success_rate"],
+                          "time": row["eval_insertion_time_mean_s"]})
+    final = {"step": 0 if algo == "bc" else curve[-1]["step"], "success": result["eval"]["success_rate"],
+             "time": result["eval"]["insertion_time_mean_s"]}
+    if algo == "bc" or curve[-1]["step"] != final["step"]:
+        curve.append(final)
+    return {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": result["train_wall_s"],
+            "run_wall_s": wall}
+
+
+def mean_ci(values) -> tuple[float, float]:
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2:
+        return float(values.mean()), float("nan")
+    half = T95.get(len(values) - 1, 1.96) * float(values.std(ddof=1)) / math.sqrt(len(values))
+    return float(values.mean()), half
+
+
+def aggregate(runs: list[dict]) -> dict:
+    table = {}
+    for algo in sorted({r["algo"] for r in runs}):
+        mine = [r for r in runs if r["algo"] == algo]
+        steps = sorted({p["step"] for r in mine for p in r["curve"]})
+        rows = []
+        for step in steps:
+            pts = [p for r in mine for p in r["curve"] if p["step"] == step]
+            rows.append({"step": step, "n": len(pts), "success": mean_ci([p["success"] for p in pts]),
+                         "time": mean_ci([p["time"] for p in pts])})
+        table[algo] = {"rows": rows, "train_wall_s": mean_ci([r["train_wall_s"] for r in mine])}
+    return table
+
+
+def plot(table: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for algo, data in table.items():
+        rows = data["rows"]
+        x = [r["step"] for r in rows]
+        for ax, key, scale in ((axes[0], "success", 100), (axes[1], "time", 1)):
+            m = np.array([r[key][0] for r in rows]) * scale
+            h = np.nan_to_num(np.array([r[key][1] for r in rows])) * scale
+            style = "s" if algo == "bc" else "-o"
+            ax.plot(x, m, style, label=algo, ms=4)
+            ax.fill_between(x, m - h, m + h, alpha=0.2)
+    axes[0].set_ylabel("success rate (%)")
+    axes[1].set_ylabel("mean insertion time (s, failures at 30 s)")
+    for ax in axes:
+        ax.set_xlabel("training episode")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path) -> None:
+    def fmt(pair, scale=1.0, unit=""):
+        m, h = pair
+        return f"{m * scale:.1f}{unit}" + ("" if math.isnan(h) else f" ± {h * scale:.1f}")
+
+    cmd = " ".join(["python", "benchmarks/sample_efficiency.py", *sys.argv[1:]])
+    lines = ["# Results: sample efficiency at 6 µm (simulation)", "",
+             f"Measured with `{cmd}`, CPU only (torch 1 thread), on a shared 2-core machine.",
+             "", f"Setup: 6 µm clearance, 8 scripted demos (`{args.demos}`), seeds {args.seeds}, "
+             f"GAIL {args.episodes} and PPO {args.ppo_episodes} training episodes, evaluation every "
+             f"{args.eval_every} episodes on the same {args.eval_episodes} held-out starts (sampled "
+             "actions; a failure counts its full 30 s). Mean ± 95 % t-interval over seeds "
+             "(no interval with one seed).", ""]
+    full = len(args.seeds) >= 5 and args.episodes >= 20 and args.eval_every == 1 and args.eval_episodes >= 20
+    if not full:
+        lines += ["**This is a reduced run** (fewer seeds, episodes or evaluation starts than the issue's "
+                  "5 seeds × 20 episodes × 20 starts every episode), sized to the machine's time; the full "
+                  "experiment is `python benchmarks/sample_efficiency.py --seeds 0 1 2 3 4 --episodes 20 "
+                  "--ppo-episodes 100 --eval-every 1 --eval-episodes 20`.", ""]
+    lines += [f"Scripted expert on the same starts: success {expert['success'] * 100:.0f} %, mean insertion "
+              f"time {expert['time']:.2f} s.", "",
+              "| algo | training episode | seeds | success (%) | mean insertion time (s) |",
+              "| --- | --- | --- | --- | --- |"]
+    for algo, data in table.items():
+        for r in data["rows"]:
+            lines.append(f"| {algo} | {r['step']} | {r['n']} | {fmt(r['success'], 100)} | {fmt(r['time'])} |")
+    lines += ["", "| algo | training wall time per run (s) |", "| --- | --- |"]
+    for algo, data in table.items():
+        lines.append(f"| {algo} | {fmt(data['train_wall_s'])} |")
+    lines += ["", "![success and insertion time vs training episode](results.png)", "",
+              "Paper (robot, 6 µm): about 20 episodes; mean insertion time (5-episode moving average) "
+              "from > 20 s to < 15 s. Inoue et al. (Q-learning, 10 µm): at least 100 episodes.", ""]
+    out.write_text("\n".join(lines) + "\n")
+
+
+def expert_on_starts(args) -> dict:
+    from peg_torchrl.envs import ScriptedExpert
+    from peg_torchrl.trainers import build_env, evaluate
+
+    cfg = compose(["env.clearance_um=6.0", f"eval.episodes={args.eval_episodes}"])
+    env = build_env(cfg, seed=cfg.eval.seed)
+    summary = evaluate(env, ScriptedExpert(seed=0).as_module(), cfg.eval.episodes, cfg.eval.seed)
+    env.close()
+    return {"success": summary.success_rate, "time": summary.insertion_time_mean_s}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--episodes", type=int, default=20, help="GAIL training episodes")
+    parser.add_argument("--ppo-episodes", type=int, default=100)
+    parser.add_argument("--eval-every", type=int, default=1)
+    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--algos", nargs="+", default=["gail", "bc", "ppo"])
+    parser.add_argument("--demos", default=str(ROOT / "data" / "demos" / "scripted"))
+    parser.add_argument("--docs", default=str(ROOT / "docs"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    from peg_torchrl.conf_schema import register
+
+    register()
+    OUT.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for seed in args.seeds:
+        for algo in args.algos:
+            r = run(algo, seed, args)
+            runs.append(r)
+            print(json.dumps(r), flush=True)
+            (OUT / "runs.json").write_text(json.dumps(runs, indent=1))
+    expert = expert_on_starts(args)
+    table = aggregate(runs)
+    docs = Path(args.docs)
+    plot(table, docs / "results.png")
+    write_markdown(table, runs, args, expert, docs / "results.md")
+    print((docs / "results.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
