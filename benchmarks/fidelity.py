@@ -147,8 +147,17 @@ def sensitivity_jobs(n: int) -> list[Job]:
     return jobs
 
 
+def cell_n(stats: dict) -> str:
+    """Starts in a cell: one number, or push/expert counts when they differ (partial rows)."""
+    ns = [stats[p]["n"] for p in ("push", "expert") if p in stats]
+    return str(ns[0]) if len(set(ns)) == 1 and len(ns) == 2 else "/".join(
+        f"{stats[p]['n'] if p in stats else 0}" for p in ("push", "expert"))
+
+
 def fmt_cell(stats: dict, policy: str) -> str:
-    s = stats[policy]
+    s = stats.get(policy)
+    if s is None:  # only with --no-run on a partial rows file
+        return "-"
     if policy == "push":
         return f"{s['success'] * 100:5.1f} / {s['jam'] * 100:5.1f}"
     return f"{s['success'] * 100:5.1f} ({s['time_median_s']:.1f}/{s['time_p90_s']:.1f})"
@@ -168,7 +177,12 @@ def main(argv=None) -> int:
     parser.add_argument("--rows", default=None,
                         help="JSON-lines file of finished episodes: appended as they finish, "
                              "and episodes already in it are not run again (resume, merge runs)")
+    parser.add_argument("--no-run", action="store_true",
+                        help="simulate nothing: print the tables from the episodes in --rows "
+                             "(cells report how many starts they have)")
     args = parser.parse_args(argv)
+    if args.no_run and not args.rows:
+        parser.error("--no-run needs --rows")
 
     default_tilt = TaskConfig().start.tilt_range_deg
     n_default, n_other, n_sens = (10, 4, 6) if args.quick else (100, 30, 30)
@@ -186,6 +200,8 @@ def main(argv=None) -> int:
                 if line.strip():
                     row = json.loads(line)
                     done[row["key"]] = row
+    if args.no_run:
+        jobs = [job for job in jobs if job.episode_key in done]
     todo = {}
     for job in jobs:
         if job.episode_key not in done:
@@ -225,10 +241,10 @@ def main(argv=None) -> int:
         for cell in sorted(grid):
             _, c, tilt, step = cell
             s = grid[cell]
-            depth = s["push"]["jam_depth_mm"]
-            creep = s["push"]["creep_um_per_s_median"]
-            pen = max(s["push"]["penetration_max_um"], s["expert"]["penetration_max_um"])
-            print(f"{c:6.0f} um {tilt:4.1f}  {step * 1e3:5.3f} {s['push']['n']:4d} | {pen:10.2f} | "
+            depth = s.get("push", {}).get("jam_depth_mm")
+            creep = s.get("push", {}).get("creep_um_per_s_median")
+            pen = max(v["penetration_max_um"] for v in s.values())
+            print(f"{c:6.0f} um {tilt:4.1f}  {step * 1e3:5.3f} {cell_n(s):>4} | {pen:10.2f} | "
                   f"{fmt_cell(s, 'push'):>15} | {fmt_cell(s, 'expert'):>24} | "
                   f"{'-' if depth is None else f'{depth[0]:.2f}-{depth[1]:.2f}':>17} | "
                   f"{'-' if creep is None else f'{creep:.2f}'}")
@@ -237,8 +253,9 @@ def main(argv=None) -> int:
             pair = [k for k in grid if k[1] == c and k[2] == tilt]
             if len(pair) == 2:
                 a, b = sorted(pair, key=lambda k: -k[3])
-                d = [100 * (grid[b][p]["success"] - grid[a][p]["success"]) for p in ("push", "expert")]
-                print(f"{c:6.0f} um {tilt:4.1f}: {d[0]:+6.1f} / {d[1]:+6.1f}")
+                d = [f"{100 * (grid[b][p]['success'] - grid[a][p]['success']):+6.1f}"
+                     if p in grid[a] and p in grid[b] else "     -" for p in ("push", "expert")]
+                print(f"{c:6.0f} um {tilt:4.1f}: {d[0]} / {d[1]}")
     sens = {k: v for k, v in stats.items() if k[0] == "sensitivity"}
     if sens:
         print(f"\nsensitivity at 6 um, +-{default_tilt} deg | n | push succ/jam % | "
@@ -246,9 +263,9 @@ def main(argv=None) -> int:
         for cell in sorted(sens):
             _, key, value = cell
             s = sens[cell]
-            lo, hi = s["expert"]["success_ci95"]
-            pen = max(s["push"]["penetration_max_um"], s["expert"]["penetration_max_um"])
-            print(f"{key} = {value:<6} | {s['push']['n']} | {fmt_cell(s, 'push'):>15} | "
+            lo, hi = s["expert"]["success_ci95"] if "expert" in s else (math.nan, math.nan)
+            pen = max(v["penetration_max_um"] for v in s.values())
+            print(f"{key} = {value:<6} | {cell_n(s)} | {fmt_cell(s, 'push'):>15} | "
                   f"{fmt_cell(s, 'expert'):>24} [CI {lo * 100:.0f}-{hi * 100:.0f}] | {pen:.2f}")
     print(f"\n{len(todo)} episodes simulated in {time.time() - start:.0f} s with {args.workers} workers")
     if args.json:
