@@ -14,6 +14,7 @@ episodes are saved unless ``save_failures``.
 from __future__ import annotations
 
 import contextlib
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -132,6 +133,7 @@ class MujocoViewer:
         except ImportError as e:  # pragma: no cover - mujoco is a dependency
             raise RuntimeError(f"MuJoCo's viewer is unavailable ({e})") from None
         self._mujoco = mujoco
+        before = set(threading.enumerate())
         try:
             self.handle = mujoco.viewer.launch_passive(physics.model.ptr, physics.data.ptr,
                                                        key_callback=key_callback,
@@ -139,6 +141,8 @@ class MujocoViewer:
         except Exception as e:  # noqa: BLE001 - GLFW/display errors come in many types
             raise RuntimeError(f"MuJoCo's viewer could not open a window ({type(e).__name__}: {e}): "
                                "teleoperation needs a display (or run under Xvfb)") from None
+        #: the viewer's render threads, joined by close()
+        self._threads = [t for t in threading.enumerate() if t not in before]
         with self.handle.lock():  # look at the hole from above and aside
             cam = self.handle.cam
             cam.lookat[:] = (0.0, 0.0, 0.005)
@@ -179,13 +183,11 @@ class MujocoViewer:
         self.handle.sync()
 
     def close(self) -> None:
-        """Close the window and wait for the viewer's threads (exiting while they still
-        draw crashes with an X error)."""
+        """Close the window and wait for the viewer's threads to end (a process that
+        exits while they still draw crashes in GLFW's teardown)."""
         self.handle.close()
-        deadline = time.monotonic() + 5.0
-        while self.handle.is_running() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        time.sleep(0.2)
+        for thread in self._threads:
+            thread.join(timeout=30.0)
 
 
 @dataclass
