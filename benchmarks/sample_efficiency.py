@@ -60,8 +60,7 @@ def run(algo: str, seed: int, args) -> dict:
     t0 = time.time()
     result = train(cfg, OUT / f"{algo}_seed{seed}")
     wall = time.time() - t0
-    for row in result.get("history", []) or json.loads((OUT / f"{algo}_seed{seed}" / "metrics.json")
-                                                      .read_text())["history"]:
+    for row in json.loads((OUT / f"{algo}_seed{seed}" / "metrics.json").read_text())["history"]:
         if "eval_success_rate" in row:
             curve.append({"step": row["step"], "success": row["eval_success_rate"],
                           "time": row["eval_insertion_time_mean_s"]})
@@ -69,8 +68,9 @@ def run(algo: str, seed: int, args) -> dict:
              "time": result["eval"]["insertion_time_mean_s"]}
     if algo == "bc" or curve[-1]["step"] != final["step"]:
         curve.append(final)
-    return {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": result["train_wall_s"],
-            "run_wall_s": wall}
+    history = json.loads((OUT / f"{algo}_seed{seed}" / "metrics.json").read_text())["history"]
+    loop_wall = result["train_wall_s"] + sum(row.get("eval_wall_s", 0.0) for row in history)
+    return {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": loop_wall, "run_wall_s": wall}
 
 
 def mean_ci(values) -> tuple[float, float]:
@@ -148,13 +148,34 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
     for algo, data in table.items():
         for r in data["rows"]:
             lines.append(f"| {algo} | {r['step']} | {r['n']} | {fmt(r['success'], 100)} | {fmt(r['time'])} |")
-    lines += ["", "| algo | training wall time per run (s) |", "| --- | --- |"]
+    lines += ["", "Training episodes themselves (the paper's measure: each robot episode's insertion time "
+              "and its 5-episode moving average), mean over seeds:", "",
+              "| algo | training episode | success of that episode (share of seeds) | insertion time (s) | "
+              "5-episode moving average (s) |", "| --- | --- | --- | --- | --- |"]
+    for algo in table:
+        curves = [training_curve(r["algo"], r["seed"]) for r in runs if r["algo"] == algo]
+        if not curves or not curves[0]:
+            continue
+        for i in range(min(len(c) for c in curves)):
+            rows = [c[i] for c in curves]
+            lines.append(f"| {algo} | {rows[0]['step']} | {np.mean([r['success'] for r in rows]):.2f} | "
+                         f"{np.mean([r['insertion_time_s'] for r in rows]):.1f} | "
+                         f"{np.mean([r['insertion_time_ma5_s'] for r in rows]):.1f} |")
+    lines += ["", "| algo | wall time of the training loop per run, in-loop evaluations included (s) |",
+              "| --- | --- |"]
     for algo, data in table.items():
         lines.append(f"| {algo} | {fmt(data['train_wall_s'])} |")
     lines += ["", "![success and insertion time vs training episode](results.png)", "",
               "Paper (robot, 6 µm): about 20 episodes; mean insertion time (5-episode moving average) "
               "from > 20 s to < 15 s. Inoue et al. (Q-learning, 10 µm): at least 100 episodes.", ""]
     out.write_text("\n".join(lines) + "\n")
+
+
+def training_curve(algo: str, seed: int) -> list[dict]:
+    """Per training episode: success, insertion time and its 5-episode moving average."""
+    path = OUT / f"{algo}_seed{seed}" / "metrics.jsonl"
+    rows = [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+    return [r for r in rows if "insertion_time_ma5_s" in r]
 
 
 def expert_on_starts(args) -> dict:
@@ -179,14 +200,16 @@ def main() -> None:
     parser.add_argument("--algos", nargs="+", default=["gail", "bc", "ppo"])
     parser.add_argument("--demos", default=str(ROOT / "data" / "demos" / "scripted"))
     parser.add_argument("--docs", default=str(ROOT / "docs"))
+    parser.add_argument("--from-runs", action="store_true",
+                        help="only re-render docs/results.md from the saved runs.json")
     args = parser.parse_args()
     torch.set_num_threads(1)
     from peg_torchrl.conf_schema import register
 
     register()
     OUT.mkdir(parents=True, exist_ok=True)
-    runs = []
-    for seed in args.seeds:
+    runs = json.loads((OUT / "runs.json").read_text()) if args.from_runs else []
+    for seed in [] if args.from_runs else args.seeds:
         for algo in args.algos:
             r = run(algo, seed, args)
             runs.append(r)

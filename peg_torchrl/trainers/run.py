@@ -149,12 +149,15 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
             row["success"] = sum(e["success"] for e in episodes) / len(episodes)
             row["insertion_time_s"] = sum(e["insertion_time_s"] for e in episodes) / len(episodes)
             row["insertion_time_ma5_s"] = moving_average(times)[-1]
+        # wall_s: training time so far (s), without the evaluations in the loop
+        row["wall_s"] = (history[-1]["wall_s"] if history else 0.0) + time.time() - t0
         if algo.name != "bc" and cfg.eval.every and cfg.eval.episodes and step % cfg.eval.every == 0:
+            t_eval = time.time()
             summary = evaluate(eval_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed,
                                cfg.eval.deterministic)
             row.update(eval_success_rate=summary.success_rate,
-                       eval_insertion_time_mean_s=summary.insertion_time_mean_s)
-        row["wall_s"] = (history[-1]["wall_s"] if history else 0.0) + time.time() - t0
+                       eval_insertion_time_mean_s=summary.insertion_time_mean_s,
+                       eval_wall_s=time.time() - t_eval)
         t0 = time.time()
         history.append(row)
         for key, value in row.items():
