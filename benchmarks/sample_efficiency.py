@@ -122,6 +122,12 @@ def plot(table: dict, out: Path) -> None:
     plt.close(fig)
 
 
+def _shown(path) -> str:
+    """``path`` relative to the repository when it lies inside it."""
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(p)
+
+
 def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path) -> None:
     def fmt(pair, scale=1.0, unit=""):
         m, h = pair
@@ -130,7 +136,7 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
     cmd = " ".join(["python", "benchmarks/sample_efficiency.py", *sys.argv[1:]])
     lines = ["# Results: sample efficiency at 6 µm (simulation)", "",
              f"Measured with `{cmd}`, CPU only (torch 1 thread), on a shared 2-core machine.",
-             "", f"Setup: 6 µm clearance, 8 scripted demos (`{args.demos}`), seeds {args.seeds}, "
+             "", f"Setup: 6 µm clearance, 8 scripted demos (`{_shown(args.demos)}`), seeds {args.seeds}, "
              f"GAIL {args.episodes} and PPO {args.ppo_episodes} training episodes, evaluation every "
              f"{args.eval_every} episodes on the same {args.eval_episodes} held-out starts (sampled "
              "actions; a failure counts its full 30 s). Mean ± 95 % t-interval over seeds "
