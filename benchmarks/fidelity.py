@@ -136,10 +136,10 @@ SENSITIVITY = {
 }
 
 
-def sensitivity_jobs(n: int) -> list[Job]:
+def sensitivity_jobs(n: int, keys=tuple(SENSITIVITY)) -> list[Job]:
     jobs = []
-    for key, values in SENSITIVITY.items():
-        for value in values:
+    for key in keys:
+        for value in SENSITIVITY[key]:
             cell = ("sensitivity", key, value)
             overrides = ((key, value),)
             for seed, policy in itertools.product(range(n), ("push", "expert")):
@@ -177,6 +177,8 @@ def main(argv=None) -> int:
     parser.add_argument("--rows", default=None,
                         help="JSON-lines file of finished episodes: appended as they finish, "
                              "and episodes already in it are not run again (resume, merge runs)")
+    parser.add_argument("--sensitivity-keys", nargs="+", choices=tuple(SENSITIVITY),
+                        default=tuple(SENSITIVITY), help="parameters of the sensitivity table")
     parser.add_argument("--no-run", action="store_true",
                         help="simulate nothing: print the tables from the episodes in --rows "
                              "(cells report how many starts they have)")
@@ -192,7 +194,7 @@ def main(argv=None) -> int:
     if args.only in (None, "grid"):
         jobs += grid_jobs(n_default, n_other, default_tilt, args.clearances, args.tilts)
     if args.only in (None, "sensitivity"):
-        jobs += sensitivity_jobs(n_sens)
+        jobs += sensitivity_jobs(n_sens, args.sensitivity_keys)
     done = {}
     if args.rows and os.path.exists(args.rows):
         with open(args.rows) as f:
@@ -206,9 +208,12 @@ def main(argv=None) -> int:
     for job in jobs:
         if job.episode_key not in done:
             todo.setdefault(job.episode_key, job)
-    # Longest first keeps the pool busy to the end.
+    # Grid: longest first keeps the pool busy to the end. Sensitivity: one cell after the
+    # other (in the order of --sensitivity-keys), so an interrupted run leaves whole cells.
+    order = {cell: i for i, cell in enumerate(dict.fromkeys(j.cell for j in jobs))}
     todo = sorted(todo.values(),
-                  key=lambda j: (j.policy != "push", dict(j.overrides).get("clearance_um", 6.0)))
+                  key=lambda j: (j.cell[0] == "sensitivity" and order[j.cell], j.policy != "push",
+                                 dict(j.overrides).get("clearance_um", 6.0)))
     print(f"{len(jobs)} cell episodes, {len(todo)} to simulate", file=sys.stderr)
     start = time.time()
     out = open(args.rows, "a") if args.rows else None
