@@ -192,6 +192,21 @@ def test_absorbing_samples_follow_terminations():
         DiscriminatorLoss(disc)(sides(samples(4), samples(4)))
 
 
+def test_absorbing_mode_takes_the_env_int64_one_hot_actions():
+    obs_spec = Composite(observation=Unbounded((16, 12)))
+    disc = make_discriminator(obs_spec, OneHot(4), absorbing=True)
+
+    def side(n):
+        td = TensorDict(observation=torch.randn(n, 16, 12),
+                        action=F.one_hot(torch.randint(4, (n,)), 4), batch_size=[n])  # int64
+        td["next", "terminated"] = torch.zeros(n, 1, dtype=torch.bool)
+        td["next", "terminated"][-1] = True
+        return td
+
+    out = DiscriminatorLoss(disc)(sides(side(8), side(8)))
+    assert torch.isfinite(out["loss_discriminator"])
+
+
 # --- DiscriminatorLoss: what it learns ------------------------------------------------
 
 def _clouds(n, generator):

@@ -203,6 +203,9 @@ class DiscriminatorLoss(LossModule):
         if not self.absorbing:
             return data, flag
         k = int(side.get(self.tensor_keys.terminated).reshape(n, -1).any(-1).sum())
+        # The absorbing sample is all zeros, which no exact bool/int one-hot can hold: the
+        # inputs go on as floats (an int64 one-hot from the env or the demos, say).
+        data = {key: v if v.is_floating_point() else v.to(flag.dtype) for key, v in data.items()}
         data = {key: torch.cat([v, torch.zeros_like(v[:1]).expand(k, *v.shape[1:])])
                 for key, v in data.items()}
         return data, torch.cat([flag, torch.ones(k, 1, dtype=flag.dtype, device=flag.device)])
