@@ -235,6 +235,21 @@ def test_bad_observation_names_key_shape_and_dtype():
         actor(td.clone().set("action_history", torch.zeros(2, 3, 4)))
 
 
+def test_finite_check_catches_inf_and_passes_huge_finite_values():
+    # The check is one sum on the hot path: an inf input must still be caught, and finite
+    # values whose sum overflows float32 must not be mistaken for inf.
+    from peg_torchrl.modules.common import check_float_input
+
+    check_float_input("x", torch.full((2, 16, 12), 3e38), (16, 12))
+    x = torch.zeros(2, 16, 12)
+    x[1, 2, 3] = float("-inf")
+    with pytest.raises(ValueError, match=r"'x' holds NaN or inf values"):
+        check_float_input("x", x, (16, 12))
+    x[1, 2, 3], x[0, 0, 0] = float("inf"), float("-inf")  # inf - inf: the sum is NaN
+    with pytest.raises(ValueError, match=r"'x' holds NaN or inf values"):
+        check_float_input("x", x, (16, 12))
+
+
 def test_discriminator_rejects_index_and_non_one_hot_actions():
     disc = make_discriminator(obs_spec(), OneHot(A), action_key="act")
     obs = torch.randn(3, T, D)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Union
 
@@ -93,7 +94,9 @@ def check_float_input(name: str, x: torch.Tensor, tail: Sequence[int]) -> None:
         raise ValueError(f"{name!r} has shape {list(x.shape)}: expected {_shape(tail)}")
     if not x.is_floating_point():
         raise TypeError(f"{name!r} has dtype {x.dtype}: expected a floating tensor {_shape(tail)}")
-    if can_inspect_values(x) and not bool(torch.isfinite(x).all()):
+    # One reduction and one host read on the hot path (a sum is finite iff every term is,
+    # barring float overflow, which the exact check below then rules in or out).
+    if can_inspect_values(x) and not math.isfinite(float(x.sum())) and not bool(torch.isfinite(x).all()):
         raise ValueError(f"{name!r} holds NaN or inf values: expected finite floats {_shape(tail)}")
 
 
