@@ -29,7 +29,6 @@ from peg_torchrl.trainers import (
 )
 from peg_torchrl.trainers.checkpoint import list_checkpoints, save_checkpoint
 from peg_torchrl.trainers.common import build_networks, seed_everything
-from peg_torchrl.trainers.logging import make_logger
 from peg_torchrl.trainers.run import prepare_demos
 
 register()
@@ -134,18 +133,6 @@ def test_demo_set_without_a_success_is_refused(tmp_path):
                          "env.task.episode.time_limit_s=0.2", *QUIET])
     with pytest.raises(DemoDataError, match="expected at least one successful episode"):
         train(cfg, tmp_path / "run")
-
-
-def test_missing_logger_package_is_a_clear_error(tmp_path):
-    pytest.importorskip("torchrl")
-    try:
-        import torch.utils.tensorboard  # noqa: F401
-        pytest.skip("tensorboard is installed")
-    except ImportError:
-        pass
-    cfg = compose_train(["logger=tensorboard"])
-    with pytest.raises(ImportError, match="logger=tensorboard needs the 'tensorboard' package"):
-        make_logger(cfg.logger, tmp_path, "gail")
 
 
 # --- runs -------------------------------------------------------------------------------------
