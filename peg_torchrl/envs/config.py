@@ -259,6 +259,16 @@ class StartConfig:
         )
         _check(self.height_mm > 0, "start.height_mm", self.height_mm, "> 0 mm above the hole")
 
+    def draw(self, random) -> list:
+        """A start pose [x, y, z (mm), roll, pitch, yaw (deg)] of the tip from ``random``
+        (a ``numpy.random.RandomState``): uniform x, y, roll, pitch (and yaw when its range
+        is > 0) at ``height_mm``. The simulated task and the hardware env draw the same way,
+        so a seed gives the same start in both."""
+        x, y = random.uniform(-self.xy_range_mm, self.xy_range_mm, size=2)
+        roll, pitch = random.uniform(-self.tilt_range_deg, self.tilt_range_deg, size=2)
+        yaw = random.uniform(-self.yaw_range_deg, self.yaw_range_deg) if self.yaw_range_deg > 0 else 0.0
+        return [float(x), float(y), float(self.height_mm), float(roll), float(pitch), float(yaw)]
+
 
 @dataclass
 class EpisodeConfig:

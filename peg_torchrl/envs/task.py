@@ -49,12 +49,16 @@ class PegInsertion(base.Task):
 
     # --- episode ----------------------------------------------------------------------
     def initialize_episode(self, physics: PegInHolePhysics) -> None:
-        s = self.config.start
         rnd = self.random
-        x, y = rnd.uniform(-s.xy_range_mm, s.xy_range_mm, size=2)
-        roll, pitch = rnd.uniform(-s.tilt_range_deg, s.tilt_range_deg, size=2)
-        yaw = rnd.uniform(-s.yaw_range_deg, s.yaw_range_deg) if s.yaw_range_deg > 0 else 0.0
-        target_tip = np.array([x, y, s.height_mm]) * MM
+        self.start_episode(physics, self.config.start.draw(rnd))
+        self.wrench_mapping.reset(rnd)
+
+    def start_episode(self, physics: PegInHolePhysics, start_pose) -> None:
+        """Place the peg at ``start_pose`` [x, y, z (mm), roll, pitch, yaw (deg)] of the tip,
+        at rest, springs centred there, no commanded wrench; clear the episode state. The
+        wiggle state is not touched (:meth:`initialize_episode` draws it next)."""
+        x, y, z, roll, pitch, yaw = (float(v) for v in start_pose)
+        target_tip = np.array([x, y, z]) * MM
         q = np.concatenate([target_tip, np.radians([roll, pitch, yaw])])
         # With the rotation centre above the tip, a tilt moves the tip: correct once.
         for _ in range(2):
@@ -67,7 +71,6 @@ class PegInsertion(base.Task):
         physics.set_wrench_command(np.zeros(6))
         physics.forward()
         physics.reset_failure_monitor()
-        self.wrench_mapping.reset(rnd)
         self.start_pose = physics.peg_pose()
         self.success = False
         self.physics_error = False

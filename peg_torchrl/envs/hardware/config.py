@@ -1,0 +1,130 @@
+"""Settings of the hardware link and of the PC-side safety limits (the Hydra schema of
+``env.link`` and ``env.safety``; see :mod:`peg_torchrl.conf_schema`).
+
+Values are checked in ``__post_init__``: a bad value raises ``ValueError`` naming the
+field, the value and what was expected, when the config is loaded. Units are in the names
+(``_s``, ``_mm``, ``_n``, ``_nm``).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import math
+from dataclasses import dataclass
+from typing import Any
+
+
+def _check(ok: bool, name: str, value: Any, expected: str) -> None:
+    if not ok:
+        raise ValueError(f"{name}={value!r} is invalid: expected {expected}")
+
+
+def check_port(name: str, port: Any, allow_zero: bool = False) -> None:
+    low = 0 if allow_zero else 1
+    _check(isinstance(port, int) and not isinstance(port, bool) and low <= port <= 65535, name, port,
+           f"a UDP port in {low}..65535")
+
+
+def check_host(name: str, host: Any) -> None:
+    """A literal IPv4 address: the link compares reply sources with it, so no names."""
+    try:
+        ipaddress.IPv4Address(host)
+    except (ipaddress.AddressValueError, ValueError, TypeError):
+        raise ValueError(f"{name}={host!r} is invalid: expected an IPv4 address such as "
+                         "'127.0.0.1' or '192.168.255.1'") from None
+
+
+@dataclass
+class LinkConfig:
+    """The PC end of the UDP link (:class:`~peg_torchrl.envs.hardware.link.ControllerLink`).
+
+    ``realtime``: send one command per control period on a monotonic-clock schedule
+    (100 Hz; what a robot needs). ``False`` (lock-step) sends the next command as soon as
+    the previous reply is in, for tests and fast emulation; the watchdog is the same.
+    ``reply_timeout_s``: how long one command waits for its reply before it is sent again
+    (``None``: one control period). ``watchdog_periods``: control periods without a valid
+    reply after which the link sends safe-stop and raises ``LinkLost`` (3 = 30 ms at
+    100 Hz). ``connect_timeout_s``: how long opening the link may wait for the controller;
+    ``reset_timeout_s``: how long a move to the start pose may take.
+    ``bind_host``/``bind_port``: local address of the PC's socket (port 0: any free port).
+    """
+
+    bind_host: str = "127.0.0.1"
+    bind_port: int = 0
+    realtime: bool = True
+    reply_timeout_s: float | None = None
+    watchdog_periods: int = 3
+    connect_timeout_s: float = 1.0
+    reset_timeout_s: float = 10.0
+    stop_repeats: int = 3
+    rtt_window: int = 100_000
+
+    def __post_init__(self) -> None:
+        check_host("link.bind_host", self.bind_host)
+        check_port("link.bind_port", self.bind_port, allow_zero=True)
+        _check(self.reply_timeout_s is None or self.reply_timeout_s > 0, "link.reply_timeout_s",
+               self.reply_timeout_s, "> 0 s or None (one control period)")
+        _check(isinstance(self.watchdog_periods, int) and self.watchdog_periods >= 1, "link.watchdog_periods",
+               self.watchdog_periods, "an integer >= 1 control period")
+        _check(self.connect_timeout_s > 0, "link.connect_timeout_s", self.connect_timeout_s, "> 0 s")
+        _check(self.reset_timeout_s > 0, "link.reset_timeout_s", self.reset_timeout_s, "> 0 s")
+        _check(isinstance(self.stop_repeats, int) and self.stop_repeats >= 1, "link.stop_repeats",
+               self.stop_repeats, "an integer >= 1 (copies of a safe-stop packet)")
+        _check(self.rtt_window >= 1, "link.rtt_window", self.rtt_window, ">= 1 round-trip samples")
+
+
+@dataclass
+class SafetyConfig:
+    """Limits the PC enforces before any command leaves
+    (:class:`~peg_torchrl.envs.hardware.safety.SafetyFilter`).
+
+    Commanded wrench, clamped per axis: downward force ``-Fz <= max_down_force_n``, upward
+    ``Fz <= max_up_force_n``, lateral ``|Fx|, |Fy| <= max_lateral_force_n``, torques
+    ``|Mx|, |My|, |Mz| <= max_torque_nm``; rate-limited per axis to
+    ``max_force_rate_n_per_s`` and ``max_torque_rate_nm_per_s`` (from zero after a reset).
+    Workspace: a box around the hole (tip x, y within ``±workspace_xy_mm``, z in
+    [``workspace_z_min_mm``, ``workspace_z_max_mm``], hole frame): on its faces the force
+    pushing further out is zeroed; more than ``workspace_stop_margin_mm`` outside it, safe-stop.
+    Measured wrench: a force norm above ``max_measured_force_n`` or a torque norm above
+    ``max_measured_torque_nm`` at the wrist triggers safe-stop.
+    No limit may exceed the robot's configured maximum (``robot_max_force_n``,
+    ``robot_max_torque_nm``): such a config is refused at load.
+    """
+
+    robot_max_force_n: float = 100.0
+    robot_max_torque_nm: float = 5.0
+    max_down_force_n: float = 20.0
+    max_up_force_n: float = 20.0
+    max_lateral_force_n: float = 10.0
+    max_torque_nm: float = 0.5
+    max_force_rate_n_per_s: float = 2000.0
+    max_torque_rate_nm_per_s: float = 50.0
+    workspace_xy_mm: float = 5.0
+    workspace_z_min_mm: float = -25.0
+    workspace_z_max_mm: float = 20.0
+    workspace_stop_margin_mm: float = 2.0
+    max_measured_force_n: float = 60.0
+    max_measured_torque_nm: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("robot_max_force_n", "robot_max_torque_nm"):
+            value = getattr(self, name)
+            _check(math.isfinite(value) and value > 0, f"safety.{name}", value, "> 0")
+        fmax, tmax = self.robot_max_force_n, self.robot_max_torque_nm
+        for name, bound, robot in (
+            ("max_down_force_n", fmax, "robot_max_force_n"), ("max_up_force_n", fmax, "robot_max_force_n"),
+            ("max_lateral_force_n", fmax, "robot_max_force_n"),
+            ("max_measured_force_n", fmax, "robot_max_force_n"),
+            ("max_torque_nm", tmax, "robot_max_torque_nm"),
+            ("max_measured_torque_nm", tmax, "robot_max_torque_nm"),
+        ):
+            value = getattr(self, name)
+            _check(math.isfinite(value) and 0 < value <= bound, f"safety.{name}", value,
+                   f"in (0, {robot}={bound:g}]: a limit above the robot maximum is refused")
+        for name in ("max_force_rate_n_per_s", "max_torque_rate_nm_per_s", "workspace_xy_mm"):
+            value = getattr(self, name)
+            _check(value > 0, f"safety.{name}", value, "> 0")
+        _check(self.workspace_z_min_mm < self.workspace_z_max_mm, "safety.workspace_z_min_mm",
+               self.workspace_z_min_mm, f"< workspace_z_max_mm={self.workspace_z_max_mm} mm")
+        _check(self.workspace_stop_margin_mm >= 0, "safety.workspace_stop_margin_mm",
+               self.workspace_stop_margin_mm, ">= 0 mm")

@@ -1,0 +1,436 @@
+"""The controller side, emulated: the MuJoCo task behind the UDP protocol.
+
+:class:`RobotEmulator` does what the MotoPlus program on the YRC1000 does (``docs/protocol.md``):
+
+- ``START_LINK`` binds the link to the sender's address (later packets from any other
+  address are dropped and counted) and resets the command sequence tracking;
+- ``RESET`` puts the peg at the start pose in the packet (the simulated move is instant;
+  a robot moves there and reports ``MOVING`` until it arrives), at rest, springs centred;
+- ``RUN`` applies the target wrench for exactly one control period, through the same
+  compliant controller and physics substeps as the simulated env, then replies with the
+  resulting state: on a perfect link the hardware env reproduces the simulated trajectory;
+- ``HOLD``/``SAFE_STOP`` hold position with zero wrench (safe-stop latches until ``RESET``);
+- the watchdog: with no command for ``watchdog_periods`` periods while running, hold
+  position, zero the commanded wrench and refuse ``RUN`` until ``RESET``.
+
+Holding freezes the simulation (an ideal position hold). Commands with a sequence number
+not above the last one are dropped (duplicates, reordered or delayed packets), as are
+malformed packets; every drop is counted in :attr:`RobotEmulator.counts`.
+
+``peg-robot-emulator port=PORT`` runs it as a process (:func:`main`): it imports MuJoCo
+and dm_control but not torch, and stops cleanly on SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import socket
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Optional
+
+from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.hardware.config import check_host, check_port
+from peg_torchrl.envs.hardware.protocol import (
+    ZERO6,
+    Command,
+    ControllerState,
+    Mode,
+    PacketError,
+    PacketType,
+    State,
+    Status,
+    decode,
+    encode_state,
+)
+
+log = logging.getLogger("peg_torchrl.hardware.emulator")
+
+_RUNNABLE = (ControllerState.READY, ControllerState.RUNNING)
+_LATCHED = (ControllerState.WATCHDOG_HOLD, ControllerState.SAFE_STOPPED, ControllerState.FAULT)
+
+
+@dataclass
+class EmulatorConfig:
+    """The emulated controller (times s, forces N, torques N·m).
+
+    ``host``/``port``: where it listens (port 0: a free port). ``peer_host``: the only
+    IPv4 address commands are taken from (``None``: any). ``watchdog_periods``: periods
+    without a command after which a running controller holds. ``robot_max_force_n`` /
+    ``robot_max_torque_nm``: the controller's own wrench limits (a larger command is
+    clamped and flagged ``LIMIT_HIT``). ``session_timeout_s``: a linked PC silent this
+    long is forgotten (another may then START_LINK).
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 10040
+    peer_host: Optional[str] = "127.0.0.1"
+    watchdog_periods: int = 3
+    robot_max_force_n: float = 100.0
+    robot_max_torque_nm: float = 5.0
+    session_timeout_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        check_host("host", self.host)
+        check_port("port", self.port, allow_zero=True)
+        if self.peer_host is not None:
+            check_host("peer_host", self.peer_host)
+        if not (isinstance(self.watchdog_periods, int) and self.watchdog_periods >= 1):
+            raise ValueError(f"watchdog_periods={self.watchdog_periods!r} is invalid: "
+                             "expected an integer >= 1")
+        for name in ("robot_max_force_n", "robot_max_torque_nm", "session_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}={getattr(self, name)!r} is invalid: expected > 0")
+
+
+@dataclass
+class EmulatorEvents:
+    """Monotonic times (ns) of what happened, for the benchmark and the tests."""
+
+    last_command_ns: Optional[int] = None
+    watchdog_trips_ns: list = field(default_factory=list)
+    safe_stops_ns: list = field(default_factory=list)
+
+
+class RobotEmulator:
+    """The emulated YRC1000 + MotoPlus program around the simulated task.
+
+    Args:
+        task: the simulated task (its geometry, contacts, controller, control period).
+        config: :class:`EmulatorConfig`.
+
+    ``serve_forever()`` runs in the calling thread until :meth:`shutdown`; ``start()``
+    runs it in a background thread (``with RobotEmulator(...) as emu:`` does both).
+    """
+
+    def __init__(self, task: Optional[TaskConfig] = None, config: Optional[EmulatorConfig] = None):
+        from peg_torchrl.envs.task import load
+
+        self.task_config = task or TaskConfig()
+        self.config = config or EmulatorConfig()
+        self.env = load(config=self.task_config)
+        self.physics = self.env.physics
+        self.task = self.env.task
+        self.n_substeps = self.task_config.n_substeps
+        self.period_s = self.task_config.episode.control_timestep_s
+        self.period_us = int(round(self.period_s * 1e6))
+        self.watchdog_ns = int(self.config.watchdog_periods * self.period_s * 1e9)
+        self.counts: Counter = Counter()
+        self.events = EmulatorEvents()
+        self.state = ControllerState.IDLE
+        self.peer: Optional[tuple] = None
+        self.steps = 0
+        self._seq = 0
+        self._last_cmd_seq = -1
+        self._limit_hit = False
+        self._stop = threading.Event()
+        self._thread: Optional[threading.Thread] = None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((self.config.host, self.config.port))
+        except OSError as e:
+            self.sock.close()
+            raise OSError(f"peg-robot-emulator cannot listen on {self.config.host}:{self.config.port} "
+                          f"({e})") from None
+        self.sock.setblocking(False)
+        with self.physics.reset_context():  # a defined pose before the first RESET
+            self.task.start_episode(self.physics, [0.0, 0.0, self.task_config.start.height_mm, 0, 0, 0])
+
+    @property
+    def address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    # --- the loop ------------------------------------------------------------------
+    def serve_forever(self) -> None:
+        log.info("emulator: listening on %s:%d (period %g s, %d substeps)", *self.address,
+                 self.period_s, self.n_substeps)
+        try:
+            while not self._stop.is_set():
+                timeout = 0.05
+                last = self.events.last_command_ns
+                if self.state == ControllerState.RUNNING and last is not None:
+                    timeout = min(timeout, max(0.0, (last + self.watchdog_ns - time.monotonic_ns()) / 1e9))
+                try:
+                    readable, _, _ = select.select([self.sock], [], [], timeout)
+                except (OSError, ValueError):
+                    if self._stop.is_set():
+                        break
+                    raise
+                self._check_watchdog()
+                if readable:
+                    self._drain()
+        finally:
+            self.sock.close()
+
+    def _check_watchdog(self) -> None:
+        last = self.events.last_command_ns
+        if last is None:
+            return
+        now = time.monotonic_ns()
+        if self.state == ControllerState.RUNNING and now - last >= self.watchdog_ns:
+            self.state = ControllerState.WATCHDOG_HOLD
+            self.physics.set_wrench_command(ZERO6)
+            self.events.watchdog_trips_ns.append(now)
+            self.counts["watchdog_trips"] += 1
+            log.warning("emulator: watchdog: no command for %.1f ms: holding, wrench zeroed",
+                        (now - last) / 1e6)
+        if self.peer is not None and now - last >= self.config.session_timeout_s * 1e9:
+            log.info("emulator: link from %s:%d timed out", *self.peer)
+            self.peer = None
+            if self.state not in _LATCHED:
+                self.state = ControllerState.IDLE
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as e:
+                self.counts["receive_errors"] += 1
+                log.debug("emulator: receive error %s", e)
+                continue
+            self.counts["received"] += 1
+            self._handle(data, addr)
+
+    def _handle(self, data: bytes, addr) -> None:
+        c = self.counts
+        if self.config.peer_host is not None and addr[0] != self.config.peer_host:
+            c["foreign"] += 1
+            return
+        if self.peer is not None and addr != self.peer:
+            c["foreign"] += 1
+            return
+        try:
+            cmd = decode(data, expect=PacketType.COMMAND)
+        except PacketError as e:
+            c[f"malformed_{e.reason}"] += 1
+            return
+        if cmd.mode == Mode.START_LINK:
+            self.peer = addr
+            self._last_cmd_seq = cmd.seq
+            if self.state not in _LATCHED:
+                self.state = ControllerState.HOLDING
+            self.physics.set_wrench_command(ZERO6)
+            c["start_link"] += 1
+            log.info("emulator: link from %s:%d", *addr)
+        elif self.peer is None:
+            c["not_linked"] += 1
+            return
+        elif cmd.seq <= self._last_cmd_seq:
+            c["old_seq"] += 1  # duplicate, reordered or delayed
+            return
+        else:
+            self._last_cmd_seq = cmd.seq
+            self._apply(cmd)
+        self.events.last_command_ns = time.monotonic_ns()
+        self._reply(cmd, addr)
+
+    def _apply(self, cmd: Command) -> None:
+        c = self.counts
+        c[cmd.mode.name.lower()] += 1
+        if cmd.mode == Mode.RESET:
+            with self.physics.reset_context():
+                self.task.start_episode(self.physics, cmd.start_pose)
+            self.steps = 0
+            self._limit_hit = False
+            self.state = ControllerState.READY
+        elif cmd.mode == Mode.RUN:
+            if self.state not in _RUNNABLE:
+                c["run_refused"] += 1
+                return
+            self._run(cmd.wrench)
+        elif cmd.mode == Mode.HOLD:
+            self.physics.set_wrench_command(ZERO6)
+            if self.state not in _LATCHED:
+                self.state = ControllerState.HOLDING
+        elif cmd.mode == Mode.SAFE_STOP:
+            self.physics.set_wrench_command(ZERO6)
+            if self.state != ControllerState.SAFE_STOPPED:
+                self.events.safe_stops_ns.append(time.monotonic_ns())
+                log.warning("emulator: SAFE-STOP from the PC: holding, wrench zeroed")
+            self.state = ControllerState.SAFE_STOPPED
+        elif cmd.mode == Mode.STOP_LINK:
+            self.physics.set_wrench_command(ZERO6)
+            log.info("emulator: link from %s:%d closed", *self.peer)
+            self.peer = None
+            if self.state not in _LATCHED:
+                self.state = ControllerState.IDLE
+
+    def _run(self, wrench) -> None:
+        """One control period with ``wrench``, exactly as the simulated env steps."""
+        fmax, tmax = self.config.robot_max_force_n, self.config.robot_max_torque_nm
+        limits = (fmax, fmax, fmax, tmax, tmax, tmax)
+        clamped = [min(max(w, -m), m) for w, m in zip(wrench, limits)]
+        self._limit_hit = clamped != list(wrench)
+        if self._limit_hit:
+            self.counts["limit_hit"] += 1
+        self.physics.set_wrench_command(clamped)
+        self.physics.step(self.n_substeps)
+        self.task.after_step(self.physics)
+        self.steps += 1
+        self.state = ControllerState.FAULT if self.task.physics_error else ControllerState.RUNNING
+        if self.task.physics_error:
+            log.warning("emulator: controller fault (physics failure or penetration %.2f µm)",
+                        self.task.penetration_um)
+
+    def _status(self) -> Status:
+        s = Status.NONE
+        if self._limit_hit:
+            s |= Status.LIMIT_HIT
+        if self.state == ControllerState.FAULT:
+            s |= Status.FAULT
+        if self.state == ControllerState.WATCHDOG_HOLD:
+            s |= Status.WATCHDOG
+        if self.state == ControllerState.READY:
+            s |= Status.AT_START
+        if self.state == ControllerState.SAFE_STOPPED:
+            s |= Status.SAFE_STOPPED
+        return s
+
+    def _reply(self, cmd: Command, addr) -> None:
+        self._seq += 1
+        p = self.physics
+        values = [*p.peg_pose(), *p.wrist_wrench(), *p.wrench_command(), self.task.penetration_um]
+        if not all(math.isfinite(v) for v in values):  # a failed simulation: report a fault
+            values = [v if math.isfinite(v) else 0.0 for v in values]
+            self.state = ControllerState.FAULT
+        st = State(seq=self._seq, echo_seq=cmd.seq, state=self.state, status=self._status(),
+                   pose=values[:6], wrench=values[6:12], applied_wrench=values[12:18],
+                   period_us=self.period_us, time_ns=int(round(self.steps * self.period_s * 1e9)),
+                   t_send_ns=time.monotonic_ns(), t_echo_ns=cmd.t_send_ns, penetration_um=values[18])
+        try:
+            self.sock.sendto(encode_state(st), addr)
+        except OSError as e:
+            self.counts["send_errors"] += 1
+            log.debug("emulator: reply failed: %s", e)
+        else:
+            self.counts["replies"] += 1
+
+    # --- thread helpers -----------------------------------------------------------
+    def start(self) -> RobotEmulator:
+        """Serve in a daemon thread."""
+        self._thread = threading.Thread(target=self.serve_forever, name="robot-emulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def shutdown(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+
+    def __enter__(self) -> RobotEmulator:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.shutdown()
+
+
+# --- peg-robot-emulator ---------------------------------------------------------------
+
+
+@dataclass
+class EmulatorAppConfig:
+    """``peg-robot-emulator`` (overrides as ``key=value``, Hydra style).
+
+    ``host``, ``port`` (0: any free port), ``peer_host``, ``watchdog_periods``,
+    ``robot_max_force_n``, ``robot_max_torque_nm``, ``session_timeout_s`` as
+    :class:`EmulatorConfig`; ``clearance_um`` and ``task.*`` the simulated task (as
+    ``env.clearance_um`` / ``env.task.*`` of ``env=sim``); ``duration_s``: stop after
+    this long (``null``: until SIGINT/SIGTERM); ``log_level``.
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 10040
+    peer_host: Optional[str] = "127.0.0.1"
+    watchdog_periods: int = 3
+    robot_max_force_n: float = 100.0
+    robot_max_torque_nm: float = 5.0
+    session_timeout_s: float = 2.0
+    clearance_um: Optional[float] = None
+    task: TaskConfig = field(default_factory=TaskConfig)
+    duration_s: Optional[float] = None
+    log_level: str = "INFO"
+
+
+USAGE = """usage: peg-robot-emulator [key=value ...]
+
+Runs the simulated peg-in-hole task behind the YRC1000 UDP protocol (docs/protocol.md).
+  peg-robot-emulator port=10040
+  peg-robot-emulator port=10040 clearance_um=50 task.episode.time_limit_s=5
+then, in another shell:
+  peg-eval env=hardware env.host=127.0.0.1 env.port=10040
+
+keys: host, port (0: a free port), peer_host (null: any sender), watchdog_periods,
+robot_max_force_n, robot_max_torque_nm, session_timeout_s, clearance_um, task.<group>.<field>
+(as env.task.* of env=sim), duration_s, log_level.
+"""
+
+
+def parse_args(argv: list[str]) -> tuple[TaskConfig, EmulatorConfig, EmulatorAppConfig]:
+    """Hydra-style ``key=value`` overrides onto :class:`EmulatorAppConfig`."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    for arg in argv:
+        if "=" not in arg:
+            raise ValueError(f"argument {arg!r} is invalid: expected key=value (e.g. port=10040)")
+    try:
+        cfg = OmegaConf.merge(OmegaConf.structured(EmulatorAppConfig), OmegaConf.from_dotlist(argv))
+        app = OmegaConf.to_object(cfg)
+    except OmegaConfBaseException as e:
+        raise ValueError(f"bad override: {e}") from None
+    task = app.task
+    if app.clearance_um is not None:
+        task = TaskConfig.from_overrides(base=task, clearance_um=app.clearance_um)
+    emu = EmulatorConfig(host=app.host, port=app.port, peer_host=app.peer_host,
+                         watchdog_periods=app.watchdog_periods, robot_max_force_n=app.robot_max_force_n,
+                         robot_max_torque_nm=app.robot_max_torque_nm, session_timeout_s=app.session_timeout_s)
+    return task, emu, app
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    """``peg-robot-emulator``: serve until SIGINT/SIGTERM (or ``duration_s``)."""
+    import signal
+    import sys
+
+    argv = sys.argv[1:] if argv is None else argv
+    if any(a in ("-h", "--help") for a in argv):
+        print(USAGE)
+        return 0
+    try:
+        task, emu_cfg, app = parse_args(argv)
+    except ValueError as e:
+        print(f"peg-robot-emulator: {e}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=app.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        emulator = RobotEmulator(task, emu_cfg)
+    except (OSError, ValueError) as e:
+        print(f"peg-robot-emulator: {e}", file=sys.stderr)
+        return 1
+
+    def stop(signum, frame):
+        emulator._stop.set()
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    if app.duration_s is not None:
+        timer = threading.Timer(app.duration_s, emulator._stop.set)
+        timer.daemon = True
+        timer.start()
+    host, port = emulator.address
+    print(f"peg-robot-emulator: listening on {host}:{port} (clearance {task.geometry.clearance_um:g} µm, "
+          f"period {emulator.period_s * 1e3:g} ms)", flush=True)
+    emulator.serve_forever()
+    print(f"peg-robot-emulator: stopped; counters {dict(emulator.counts)}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

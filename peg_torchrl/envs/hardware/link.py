@@ -1,0 +1,367 @@
+"""The PC end of the UDP link to the robot controller: :class:`ControllerLink`.
+
+One command, one reply: :meth:`ControllerLink.exchange` sends a command with the next
+sequence number and waits for the state that answers it (``echo_seq`` equal to that
+number). In real-time mode commands leave on a 100 Hz schedule kept with the monotonic
+clock; in lock-step mode the next one leaves as soon as the previous reply is in.
+
+Receive rules (``docs/protocol.md``): datagrams from any address but the configured
+controller are dropped (``foreign``); malformed, truncated, wrong-version or wrong-CRC
+packets are dropped and counted by reason; a reply whose sequence number is not above the
+last accepted one is a ``duplicate`` (equal) or ``out_of_order`` (lower); a reply to an
+earlier command is ``stale``. All are dropped, none raises.
+
+Watchdog: a command whose reply does not come within ``reply_timeout_s`` is sent again
+(next tick in real time). When no valid reply has come for ``watchdog_periods`` control
+periods (3 × 10 ms), the link sends safe-stop (``stop_repeats`` copies) and raises
+:class:`LinkLost`.
+
+Standard library only (no MuJoCo, no torch).
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import select
+import socket
+import statistics
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Optional
+
+from peg_torchrl.envs.hardware.config import LinkConfig, check_host, check_port
+from peg_torchrl.envs.hardware.protocol import (
+    MAX_SEQ,
+    ZERO6,
+    Command,
+    Mode,
+    PacketError,
+    PacketType,
+    State,
+    decode,
+    encode_command,
+)
+
+log = logging.getLogger("peg_torchrl.hardware.link")
+
+
+class LinkError(RuntimeError):
+    """The link cannot go on (a base class)."""
+
+
+class LinkLost(LinkError):
+    """No valid reply from the controller for the watchdog time: safe-stop was sent."""
+
+
+class ControllerUnreachable(LinkLost):
+    """The controller did not answer while the link was being opened."""
+
+
+class ControllerRefused(LinkError):
+    """The controller answered, but not as asked (a mismatched control period, an e-stop,
+    a move to the start pose that did not finish in time)."""
+
+
+def _percentile(values, q: float) -> Optional[float]:
+    if not values:
+        return None
+    data = sorted(values)
+    k = (len(data) - 1) * q / 100.0
+    lo, hi = int(k), min(int(k) + 1, len(data) - 1)
+    return data[lo] + (data[hi] - data[lo]) * (k - lo)
+
+
+@dataclass
+class LinkStats:
+    """Counters and timing samples of a :class:`ControllerLink` (times in ns)."""
+
+    sent: int = 0
+    accepted: int = 0
+    missed: int = 0  #: commands whose reply did not come in time (each is sent again)
+    foreign: int = 0
+    stale: int = 0
+    duplicate: int = 0
+    out_of_order: int = 0
+    stop_acks: int = 0  #: replies to safe-stop packets (sent without waiting)
+    malformed: Counter = field(default_factory=Counter)  #: by PacketError reason
+    send_errors: int = 0
+    overruns: int = 0  #: real-time sends later than one period behind schedule
+    safe_stops: int = 0
+    links_lost: int = 0
+    rtt_ns: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
+    lateness_ns: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
+    interval_ns: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
+
+    def dropped(self) -> int:
+        return self.foreign + self.stale + self.duplicate + self.out_of_order + sum(self.malformed.values())
+
+    def summary(self) -> dict:
+        """Counters, round trip (µs: p50, p99, max), send jitter (µs: p99 of the lateness
+        against the schedule, std of the send interval) and the achieved loop rate (Hz)."""
+        rtt = [v / 1e3 for v in self.rtt_ns]
+        late = [v / 1e3 for v in self.lateness_ns]
+        iv = [v / 1e3 for v in self.interval_ns]
+        return {
+            "sent": self.sent, "accepted": self.accepted, "missed": self.missed, "foreign": self.foreign,
+            "stale": self.stale, "duplicate": self.duplicate, "out_of_order": self.out_of_order,
+            "stop_acks": self.stop_acks, "malformed": dict(self.malformed), "send_errors": self.send_errors,
+            "overruns": self.overruns, "safe_stops": self.safe_stops, "links_lost": self.links_lost,
+            "rtt_us_p50": _percentile(rtt, 50), "rtt_us_p99": _percentile(rtt, 99),
+            "rtt_us_max": max(rtt) if rtt else None,
+            "lateness_us_p99": _percentile(late, 99),
+            "interval_us_std": statistics.pstdev(iv) if len(iv) > 1 else None,
+            "loop_rate_hz": 1e6 / statistics.fmean(iv) if iv else None,
+        }
+
+
+class ControllerLink:
+    """UDP client of the controller at ``host:port``.
+
+    Args:
+        host, port: the controller (an IPv4 address: replies from anywhere else are dropped).
+        period_s: the control period (s), 0.01 for 100 Hz.
+        config: :class:`LinkConfig` (local address, real-time or lock-step, timeouts).
+
+    Use :meth:`open` (or ``with``), then :meth:`start`, :meth:`exchange`, :meth:`close`.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 10040, period_s: float = 0.01,
+                 config: Optional[LinkConfig] = None):
+        check_host("host", host)
+        check_port("port", port)
+        if not period_s > 0:
+            raise ValueError(f"period_s={period_s!r} is invalid: expected > 0 s")
+        self.host, self.port, self.period_s = host, int(port), float(period_s)
+        self.config = config or LinkConfig()
+        self.reply_timeout_s = self.config.reply_timeout_s or self.period_s
+        self.watchdog_s = self.config.watchdog_periods * self.period_s
+        self.stats = LinkStats()
+        self.stats.rtt_ns = collections.deque(maxlen=self.config.rtt_window)
+        self.stats.lateness_ns = collections.deque(maxlen=self.config.rtt_window)
+        self.stats.interval_ns = collections.deque(maxlen=self.config.rtt_window)
+        self.sock: Optional[socket.socket] = None
+        self.started = False
+        self.last_state: Optional[State] = None
+        self.lost_at_ns: Optional[int] = None  #: monotonic time the watchdog fired
+        self._seq = 0
+        self._last_reply_seq = -1
+        self._last_good_ns: Optional[int] = None
+        self._next_tick_ns: Optional[int] = None
+        self._last_send_ns: Optional[int] = None
+        self._stop_seqs: set[int] = set()
+
+    # --- socket --------------------------------------------------------------------
+    def open(self) -> ControllerLink:
+        if self.sock is None:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.bind((self.config.bind_host, self.config.bind_port))
+            except OSError as e:
+                sock.close()
+                raise LinkError(f"cannot bind the link socket to {self.config.bind_host}:"
+                                f"{self.config.bind_port} ({e})") from None
+            sock.setblocking(False)
+            self.sock = sock
+        return self
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        if self.sock is None:
+            raise LinkError("the link is not open: call open() first")
+        return self.sock.getsockname()
+
+    def close(self) -> None:
+        """Send STOP_LINK (once, without waiting) and close the socket."""
+        if self.sock is None:
+            return
+        if self.started:
+            self._send(Mode.STOP_LINK)
+        self.started = False
+        self.sock.close()
+        self.sock = None
+
+    def __enter__(self) -> ControllerLink:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- sending and receiving -------------------------------------------------------
+    def _send(self, mode: Mode, wrench=ZERO6, start_pose=ZERO6) -> tuple[int, int]:
+        self._seq = 1 if self._seq >= MAX_SEQ else self._seq + 1
+        t = time.monotonic_ns()
+        data = encode_command(Command(self._seq, mode, wrench, start_pose, t))
+        try:
+            self.sock.sendto(data, (self.host, self.port))
+        except OSError as e:
+            self.stats.send_errors += 1
+            log.debug("link: send to %s:%d failed: %s", self.host, self.port, e)
+        self.stats.sent += 1
+        return self._seq, t
+
+    def _classify(self, data: bytes, addr, seq: int) -> Optional[State]:
+        """The reply to command ``seq`` in ``data`` from ``addr``, or None (counted)."""
+        s = self.stats
+        if addr[0] != self.host or addr[1] != self.port:
+            s.foreign += 1
+            return None
+        try:
+            st = decode(data, expect=PacketType.STATE)
+        except PacketError as e:
+            s.malformed[e.reason] += 1
+            return None
+        if st.seq == self._last_reply_seq:
+            s.duplicate += 1
+            return None
+        if st.seq < self._last_reply_seq:
+            s.out_of_order += 1
+            return None
+        if st.echo_seq != seq:
+            if st.echo_seq in self._stop_seqs:
+                self._stop_seqs.discard(st.echo_seq)
+                s.stop_acks += 1
+            else:
+                s.stale += 1
+            return None
+        return st
+
+    def _drain(self, seq: int) -> Optional[State]:
+        """Read every waiting datagram; return the reply to ``seq`` if one is among them."""
+        found = None
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError):
+                return found
+            except OSError as e:  # e.g. an ICMP error reported on the socket
+                self.stats.send_errors += 1
+                log.debug("link: receive error: %s", e)
+                continue
+            st = self._classify(data, addr, seq)
+            if st is not None and found is None:
+                self._last_reply_seq = st.seq
+                found = st
+                # keep reading: duplicates already queued are counted now, not in the next step
+
+    def _wait_reply(self, seq: int, deadline_ns: int) -> Optional[State]:
+        while True:
+            st = self._drain(seq)
+            if st is not None:
+                return st
+            remaining = (deadline_ns - time.monotonic_ns()) / 1e9
+            if remaining <= 0:
+                return None
+            select.select([self.sock], [], [], remaining)
+
+    def _pace(self) -> None:
+        """Real time: sleep until the next tick of the 100 Hz schedule."""
+        period_ns = int(round(self.period_s * 1e9))
+        now = time.monotonic_ns()
+        if self._next_tick_ns is None or now - self._next_tick_ns > period_ns:
+            if self._next_tick_ns is not None and self._last_send_ns is not None \
+                    and now - self._last_send_ns < 2 * period_ns:
+                self.stats.overruns += 1
+            self._next_tick_ns = now
+        else:
+            while True:
+                delay = (self._next_tick_ns - time.monotonic_ns()) / 1e9
+                if delay <= 0:
+                    break
+                time.sleep(delay)
+        self.stats.lateness_ns.append(max(0, time.monotonic_ns() - self._next_tick_ns))
+        self._next_tick_ns += period_ns
+
+    # --- public API ----------------------------------------------------------------
+    def exchange(self, mode: Mode, wrench=ZERO6, start_pose=ZERO6) -> State:
+        """Send ``mode`` (with ``wrench`` N/N·m, ``start_pose`` mm/deg) until its reply
+        comes; raise :class:`LinkLost` after the watchdog time without a valid reply."""
+        if self.sock is None:
+            raise LinkError("the link is not open: call open() first")
+        first_ns = None
+        period_ns = int(round(self.period_s * 1e9))
+        while True:
+            if self.config.realtime:
+                self._pace()
+            seq, t_sent = self._send(mode, wrench, start_pose)
+            if self._last_send_ns is not None and t_sent - self._last_send_ns < 5 * period_ns:
+                self.stats.interval_ns.append(t_sent - self._last_send_ns)
+            self._last_send_ns = t_sent
+            if first_ns is None:
+                first_ns = t_sent
+                if self._last_good_ns is None or t_sent - self._last_good_ns > period_ns + \
+                        self.reply_timeout_s * 1e9:
+                    self._last_good_ns = t_sent  # after an idle gap the watchdog starts now
+            watchdog_ns = self._last_good_ns + int(self.watchdog_s * 1e9)
+            deadline = min(t_sent + int(self.reply_timeout_s * 1e9), watchdog_ns)
+            st = self._wait_reply(seq, deadline)
+            now = time.monotonic_ns()
+            if st is not None:
+                self.stats.accepted += 1
+                self.stats.rtt_ns.append(now - t_sent)
+                self._last_good_ns = now
+                self.last_state = st
+                return st
+            self.stats.missed += 1
+            if now >= watchdog_ns:
+                self.lost_at_ns = now
+                self.stats.links_lost += 1
+                self.safe_stop()
+                silent = (now - self._last_good_ns) / 1e6
+                raise LinkLost(
+                    f"link to the controller {self.host}:{self.port} lost: no valid reply for "
+                    f"{silent:.1f} ms (watchdog {self.config.watchdog_periods} periods of "
+                    f"{self.period_s * 1e3:g} ms); safe-stop sent. Link counters: "
+                    f"{ {k: v for k, v in self.summary_counters().items() if v} }")
+
+    def summary_counters(self) -> dict:
+        s = self.stats
+        return {"sent": s.sent, "accepted": s.accepted, "missed": s.missed, "foreign": s.foreign,
+                "stale": s.stale, "duplicate": s.duplicate, "out_of_order": s.out_of_order,
+                "malformed": sum(s.malformed.values())}
+
+    def safe_stop(self) -> None:
+        """Send SAFE_STOP ``stop_repeats`` times without waiting for replies."""
+        if self.sock is None:
+            return
+        self.stats.safe_stops += 1
+        log.error("link: SAFE-STOP sent to the controller %s:%d", self.host, self.port)
+        for _ in range(self.config.stop_repeats):
+            seq, _ = self._send(Mode.SAFE_STOP)
+            self._stop_seqs.add(seq)
+
+    def start(self) -> State:
+        """Open the link (START_LINK, resent every period) and check the controller's
+        control period. Raises :class:`ControllerUnreachable` if no reply comes within
+        ``connect_timeout_s``, :class:`ControllerRefused` on a mismatched period."""
+        self.open()
+        self._last_reply_seq = -1
+        deadline = time.monotonic_ns() + int(self.config.connect_timeout_s * 1e9)
+        tries = 0
+        st = None
+        while time.monotonic_ns() < deadline:
+            seq, t_sent = self._send(Mode.START_LINK)
+            tries += 1
+            wait_ns = int(max(self.reply_timeout_s, self.period_s) * 1e9)
+            st = self._wait_reply(seq, min(deadline, t_sent + wait_ns))
+            if st is not None:
+                break
+        if st is None:
+            raise ControllerUnreachable(
+                f"the controller {self.host}:{self.port} did not answer within "
+                f"{self.config.connect_timeout_s:g} s (START_LINK sent {tries} times from "
+                f"{self.local_address[0]}:{self.local_address[1]}): is the controller program (or "
+                f"peg-robot-emulator port={self.port}) running, and are env.host/env.port right?")
+        self.stats.accepted += 1
+        self._last_good_ns = time.monotonic_ns()
+        self.last_state = st
+        expected_us = int(round(self.period_s * 1e6))
+        if st.period_us != expected_us:
+            raise ControllerRefused(
+                f"the controller's control period {st.period_us} µs is invalid: expected {expected_us} µs "
+                f"(env task.episode.control_timestep_s={self.period_s:g} s)")
+        self.started = True
+        log.info("link: connected to the controller %s:%d from %s:%d", self.host, self.port,
+                 *self.local_address)
+        return st
