@@ -36,26 +36,55 @@ def compose(overrides):
         return hydra_compose(config_name="config", overrides=overrides)
 
 
+#: The compared methods: ``gail`` as the paper runs it (from a random policy), ``gail_bc``
+#: the same after ``--bc-warm-epochs`` BC epochs on the demos (an option beyond the paper).
+VARIANTS = ("gail", "gail_bc", "bc", "ppo")
+
+
+def overrides(algo: str, seed: int, args) -> list[str]:
+    if algo not in VARIANTS:
+        raise SystemExit(f"--algos entry {algo!r} is invalid: expected some of {VARIANTS}")
+    over = [f"algo={algo.split('_')[0]}", f"seed={seed}", "progress=false",
+            f"eval.episodes={args.eval_episodes}", f"demos.path={args.demos}", "n_demos=8",
+            "env.clearance_um=6.0", "checkpoint.keep=1"]
+    if algo != "bc":
+        episodes = args.ppo_episodes if algo == "ppo" else args.episodes
+        over += [f"algo.episodes={episodes}", f"eval.every={args.eval_every}"]
+    if algo == "gail_bc":
+        over.append(f"algo.bc_warm_start_epochs={args.bc_warm_epochs}")
+    return over
+
+
 def untrained(cfg) -> dict:
+    """The policy before its first training episode (after the BC warm start, if any) on
+    the evaluation starts."""
     from peg_torchrl.trainers import build_env, evaluate
     from peg_torchrl.trainers.common import build_networks, seed_everything
 
     seed_everything(cfg.seed)
     env = build_env(cfg, seed=cfg.eval.seed)
-    summary = evaluate(env, build_networks(cfg, env)["actor"], cfg.eval.episodes, cfg.eval.seed)
+    nets = build_networks(cfg, env)
+    if cfg.algo.name == "gail" and cfg.algo.bc_warm_start_epochs > 0:
+        from peg_torchrl.trainers.gail import GAILTrainer
+        from peg_torchrl.trainers.run import prepare_demos
+
+        demos, _ = prepare_demos(cfg, env)
+        GAILTrainer(cfg.algo, env, nets, 0.01, cfg.seed, demos).warm_start()
+    summary = evaluate(env, nets["actor"], cfg.eval.episodes, cfg.eval.seed)
     env.close()
     return {"step": 0, "success": summary.success_rate, "time": summary.insertion_time_mean_s}
 
 
 def run(algo: str, seed: int, args) -> dict:
+    """One (method, seed) run, or its saved result when ``bench.json`` exists in its run
+    dir (so an interrupted benchmark resumes, and disjoint ``--seeds`` can run in parallel
+    processes)."""
     from peg_torchrl.trainers import train
 
-    over = [f"algo={algo}", f"seed={seed}", "progress=false", f"eval.episodes={args.eval_episodes}",
-            f"demos.path={args.demos}", "n_demos=8", "env.clearance_um=6.0", "checkpoint.keep=1"]
-    if algo != "bc":
-        episodes = args.ppo_episodes if algo == "ppo" else args.episodes
-        over += [f"algo.episodes={episodes}", f"eval.every={args.eval_every}"]
-    cfg = compose(over)
+    saved = OUT / f"{algo}_seed{seed}" / "bench.json"
+    if saved.exists() and not args.rerun:
+        return json.loads(saved.read_text())
+    cfg = compose(overrides(algo, seed, args))
     curve = [untrained(cfg)] if algo != "bc" else []
     t0 = time.time()
     result = train(cfg, OUT / f"{algo}_seed{seed}")
@@ -70,7 +99,12 @@ def run(algo: str, seed: int, args) -> dict:
         curve.append(final)
     history = json.loads((OUT / f"{algo}_seed{seed}" / "metrics.json").read_text())["history"]
     loop_wall = result["train_wall_s"] + sum(row.get("eval_wall_s", 0.0) for row in history)
-    return {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": loop_wall, "run_wall_s": wall}
+    out = {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": loop_wall, "run_wall_s": wall,
+           "overrides": overrides(algo, seed, args)}
+    tmp = saved.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(saved)
+    return out
 
 
 def mean_ci(values) -> tuple[float, float]:
@@ -137,7 +171,8 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
     lines = ["# Results: sample efficiency at 6 µm (simulation)", "",
              f"Measured with `{cmd}`, CPU only (torch 1 thread), on a shared 2-core machine.",
              "", f"Setup: 6 µm clearance, 8 scripted demos (`{_shown(args.demos)}`), seeds {args.seeds}, "
-             f"GAIL {args.episodes} and PPO {args.ppo_episodes} training episodes, evaluation every "
+             f"GAIL {args.episodes} and PPO {args.ppo_episodes} training episodes (gail_bc: GAIL after "
+             f"{args.bc_warm_epochs} BC epochs on the demos), evaluation every "
              f"{args.eval_every} episodes on the same {args.eval_episodes} held-out starts (sampled "
              "actions; a failure counts its full 30 s). Mean ± 95 % t-interval over seeds "
              "(no interval with one seed).", ""]
@@ -203,24 +238,36 @@ def main() -> None:
     parser.add_argument("--ppo-episodes", type=int, default=100)
     parser.add_argument("--eval-every", type=int, default=1)
     parser.add_argument("--eval-episodes", type=int, default=20)
-    parser.add_argument("--algos", nargs="+", default=["gail", "bc", "ppo"])
+    parser.add_argument("--algos", nargs="+", default=["gail", "gail_bc", "bc", "ppo"],
+                        help=f"some of {VARIANTS}")
+    parser.add_argument("--bc-warm-epochs", type=int, default=50,
+                        help="BC epochs before the first episode in gail_bc")
+    parser.add_argument("--rerun", action="store_true", help="ignore saved per-run results")
     parser.add_argument("--demos", default=str(ROOT / "data" / "demos" / "scripted"))
     parser.add_argument("--docs", default=str(ROOT / "docs"))
     parser.add_argument("--from-runs", action="store_true",
-                        help="only re-render docs/results.md from the saved runs.json")
+                        help="only re-render docs/results.md from the saved per-run results")
     args = parser.parse_args()
     torch.set_num_threads(1)
     from peg_torchrl.conf_schema import register
 
     register()
     OUT.mkdir(parents=True, exist_ok=True)
-    runs = json.loads((OUT / "runs.json").read_text()) if args.from_runs else []
-    for seed in [] if args.from_runs else args.seeds:
+    runs = []
+    for seed in args.seeds:
         for algo in args.algos:
-            r = run(algo, seed, args)
+            if args.from_runs:
+                saved = OUT / f"{algo}_seed{seed}" / "bench.json"
+                if not saved.exists():
+                    print(f"{algo} seed {seed}: no saved result ({saved}), left out", flush=True)
+                    continue
+                r = json.loads(saved.read_text())
+            else:
+                r = run(algo, seed, args)
             runs.append(r)
-            print(json.dumps(r), flush=True)
-            (OUT / "runs.json").write_text(json.dumps(runs, indent=1))
+            print(json.dumps({k: r[k] for k in ("algo", "seed", "train_wall_s")}), flush=True)
+    (OUT / "runs.json").write_text(json.dumps(runs, indent=1))
+    args.seeds = sorted({r["seed"] for r in runs})
     expert = expert_on_starts(args)
     table = aggregate(runs)
     docs = Path(args.docs)
