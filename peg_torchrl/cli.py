@@ -114,6 +114,10 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     task = OmegaConf.to_container(cfg.env.task, resolve=True)
     env_kwargs = dict(clearance_um=cfg.env.clearance_um, task=task)
+    hardware = "host" in cfg.env  # env=hardware: the robot (or peg-robot-emulator) behind the UDP link
+    if hardware and source == "scripted" and cfg.n_episodes > 0:
+        raise ValueError("demos=scripted records the simulated expert: with env=hardware use demos=teleop, "
+                         "or record scripted demos with env=sim")
     results = []
     if cfg.n_episodes > 0 and source == "scripted":
         expert = OmegaConf.to_container(cfg.demos.expert, resolve=True)
@@ -131,9 +135,13 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
         if extra:
             OmegaConf.update(cfg, "device.path", to_absolute_path(cfg.device.path))
         device = instantiate(cfg.device, **extra)
+        if hardware:  # the teleop wrench goes through the hardware env (safety filter, link)
+            env_kwargs = dict(env=instantiate(cfg.env, seed=cfg.seed, transforms=False, mode="wrench"))
         results = run_teleop(path, device, cfg.n_episodes, seed=cfg.seed, mapping=mapping, labeller=labeller,
                              save_failures=cfg.demos.save_failures, realtime=cfg.demos.realtime,
                              viewer=cfg.demos.viewer, max_ticks=cfg.demos.max_ticks, **env_kwargs)
+        if hardware:
+            env_kwargs["env"].close()
     demos = read_demos(path)
     saved = [r for r in results if r.saved_as is not None]
     summary = {

@@ -13,6 +13,7 @@ from typing import Any, Optional
 from hydra.core.config_store import ConfigStore
 
 from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.hardware.config import LinkConfig, SafetyConfig
 from peg_torchrl.envs.transforms import DEFAULT_EPS, DEFAULT_HISTORY, DEFAULT_WINDOW
 
 
@@ -303,15 +304,21 @@ class CollectConfig:
 
 @dataclass
 class HardwareEnvConfig:
-    """``env=hardware``: the YRC1000 robot behind the hardware UDP link (not built yet:
-    composing works, building the env fails with a clear message before any training)."""
+    """``env=hardware``: the robot behind the YRC1000 UDP link, or ``peg-robot-emulator``
+    (:func:`peg_torchrl.envs.hardware.make_hardware_env`; docs/hardware.md). ``host``/``port``:
+    the controller (loopback by default: the emulator); ``task``: actions, start
+    distribution, episode rules and control period as ``env=sim``; ``link``:
+    :class:`~peg_torchrl.envs.hardware.config.LinkConfig`; ``safety``:
+    :class:`~peg_torchrl.envs.hardware.config.SafetyConfig`. One robot: ``num_envs`` is
+    ``null`` or 1."""
 
-    _target_: str = "peg_torchrl.trainers.common.make_hardware_env"
-    host: str = "192.168.255.1"
+    _target_: str = "peg_torchrl.envs.hardware.make_hardware_env"
+    host: str = "127.0.0.1"
     port: int = 10040
     clearance_um: Optional[float] = 6.0
-    control_timestep_s: float = 0.01
-    timeout_s: float = 1.0
+    task: TaskConfig = field(default_factory=TaskConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
     num_envs: Optional[int] = None
     window: int = DEFAULT_WINDOW
     eps: float = DEFAULT_EPS

@@ -19,7 +19,6 @@ from peg_torchrl.trainers import (
     CheckpointError,
     ConfigError,
     GAILTrainer,
-    HardwareUnavailableError,
     build_env,
     evaluate,
     load_checkpoint,
@@ -110,10 +109,15 @@ def test_bad_values_fail_before_training_naming_the_setting(tmp_path, override, 
     assert not (tmp_path / "checkpoints").exists()
 
 
-def test_env_hardware_composes_and_stops_before_training(tmp_path):
-    cfg = compose_train(["env=hardware", *QUIET])
-    assert cfg.env.port == 10040
-    with pytest.raises(HardwareUnavailableError, match="env=hardware.*not available yet.*hardware UDP link"):
+def test_env_hardware_composes_and_refuses_unsafe_limits_before_training(tmp_path):
+    cfg = compose_train(["env=hardware", "env.port=10041", "env.link.realtime=false", *QUIET])
+    assert cfg.env.host == "127.0.0.1" and cfg.env.port == 10041 and cfg.env.link.watchdog_periods == 3
+    assert cfg.env.safety.max_down_force_n == 20.0 and cfg.env.task.episode.time_limit_s == 30.0
+    env = build_env(cfg)  # builds without a controller: the link opens at the first reset
+    assert env.base_env.link.port == 10041 and env.observation_spec["observation"].shape == (16, 12)
+    env.close()
+    cfg = compose_train(["env=hardware", "env.safety.max_down_force_n=500", *QUIET])
+    with pytest.raises(ValueError, match="safety.max_down_force_n=500.*robot_max_force_n=100"):
         train(cfg, tmp_path)
     assert not (tmp_path / "checkpoints").exists()
 

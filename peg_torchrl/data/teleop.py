@@ -392,16 +392,23 @@ def run_teleop(path, device: InputDevice, n_episodes: int = 8, *, seed: int = 0,
                clearance_um: Optional[float] = None, task=None, mapping: Optional[CommandMapping] = None,
                labeller: Optional[WrenchLabeller] = None, save_failures: bool = False,
                realtime: bool = True, viewer=True, progress: bool | Callable = True,
-               max_ticks: Optional[int] = None, **overrides) -> list[EpisodeSummary]:
+               max_ticks: Optional[int] = None, env=None, **overrides) -> list[EpisodeSummary]:
     """Record teleoperated episodes into the dataset at ``path`` (created or appended to).
 
     Builds the task in wrench mode (``clearance_um``, ``task``, ``**overrides`` as for
-    :func:`peg_torchrl.envs.make_env`) and runs a :class:`TeleopSession`.
+    :func:`peg_torchrl.envs.make_env`) and runs a :class:`TeleopSession`. ``env``: drive
+    this bare wrench-mode env instead (e.g. the robot: ``make_hardware_env(...,
+    transforms=False, mode="wrench")``); it has no simulation to show, so ``viewer`` must
+    then be ``False`` (or a viewer-like object).
     """
     from peg_torchrl.envs import make_env
 
-    env = make_env(seed, clearance_um=clearance_um, task=task, transforms=False,
-                   **{**overrides, "mode": "wrench"})
+    if env is None:
+        env = make_env(seed, clearance_um=clearance_um, task=task, transforms=False,
+                       **{**overrides, "mode": "wrench"})
+    elif viewer is True and not hasattr(env, "physics"):
+        raise ValueError("viewer=True is invalid for an env without a simulation (env=hardware): expected "
+                         "viewer=False (demos.viewer=false), with a SpaceMouse or a replay as the device")
     config = env.config
     mapping = mapping or CommandMapping()
     labeller = labeller or WrenchLabeller(control_timestep_s=config.episode.control_timestep_s)

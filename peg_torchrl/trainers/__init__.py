@@ -12,7 +12,6 @@ from peg_torchrl.trainers.bc import BCTrainer
 from peg_torchrl.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from peg_torchrl.trainers.common import (
     ConfigError,
-    HardwareUnavailableError,
     build_env,
     evaluate,
     rollout_episodes,
@@ -28,7 +27,6 @@ __all__ = [
     "CheckpointError",
     "ConfigError",
     "GAILTrainer",
-    "HardwareUnavailableError",
     "PPOTrainer",
     "build_env",
     "evaluate",

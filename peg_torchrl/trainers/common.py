@@ -24,15 +24,12 @@ class ConfigError(ValueError):
     """A config value that cannot be trained with (raised before any training)."""
 
 
-class HardwareUnavailableError(RuntimeError):
-    """``env=hardware`` was asked for; the hardware UDP link is not available yet."""
+def make_hardware_env(seed: Optional[int] = None, **kwargs: Any) -> EnvBase:
+    """``env=hardware``: :func:`peg_torchrl.envs.hardware.make_hardware_env` (the robot, or
+    ``peg-robot-emulator``, behind the YRC1000 UDP link, with ``make_env``'s transforms)."""
+    from peg_torchrl.envs.hardware import make_hardware_env as factory
 
-
-def make_hardware_env(seed: Optional[int] = None, *, host: str, port: int, **kwargs: Any):
-    """``env=hardware``: the robot behind the hardware UDP link, which is not built yet."""
-    raise HardwareUnavailableError(
-        f"env=hardware (controller {host}:{port}) is not available yet: the hardware UDP link to "
-        "the YRC1000 controller is a later piece of work; train with env=sim")
+    return factory(seed, **kwargs)
 
 
 def _check(ok: bool, name: str, value: Any, expected: str) -> None:

@@ -2,8 +2,10 @@
 
 :class:`RobotEmulator` does what the MotoPlus program on the YRC1000 does (``docs/protocol.md``):
 
-- ``START_LINK`` binds the link to the sender's address (later packets from any other
-  address are dropped and counted) and resets the command sequence tracking;
+- ``START_LINK`` (from ``peer_host``) binds the link to the sender's address and port
+  (later packets from any other address are dropped and counted, except a new
+  ``START_LINK``, which takes the link over: a restarted PC) and resets the command
+  sequence tracking;
 - ``RESET`` puts the peg at the start pose in the packet (the simulated move is instant;
   a robot moves there and reports ``MOVING`` until it arrives), at rest, springs centred;
 - ``RUN`` applies the target wrench for exactly one control period, through the same
@@ -202,13 +204,13 @@ class RobotEmulator:
         if self.config.peer_host is not None and addr[0] != self.config.peer_host:
             c["foreign"] += 1
             return
-        if self.peer is not None and addr != self.peer:
-            c["foreign"] += 1
-            return
         try:
             cmd = decode(data, expect=PacketType.COMMAND)
         except PacketError as e:
-            c[f"malformed_{e.reason}"] += 1
+            c["foreign" if self.peer is not None and addr != self.peer else f"malformed_{e.reason}"] += 1
+            return
+        if self.peer is not None and addr != self.peer and cmd.mode != Mode.START_LINK:
+            c["foreign"] += 1  # only START_LINK (from peer_host) may take the link over
             return
         if cmd.mode == Mode.START_LINK:
             self.peer = addr

@@ -70,7 +70,7 @@ class HardwareEnv(EnvBase):
         seed: seeds the start poses and wiggle torques (the simulated env's stream).
         device: device of the output tensors.
 
-    The link opens at the first reset. Raises :class:`LinkLost` when the link is lost
+    Each reset opens the link (START_LINK, then RESET). Raises :class:`LinkLost` when the link is lost
     (safe-stop already sent), :class:`ControllerRefused` when the controller refuses, and
     ``ValueError`` for an action outside the action space (nothing is sent).
     """
@@ -152,8 +152,7 @@ class HardwareEnv(EnvBase):
 
     # --- EnvBase ------------------------------------------------------------------
     def _reset(self, tensordict: Optional[TensorDictBase] = None, **kwargs) -> TensorDictBase:
-        if not self.link.started:
-            self.link.start()
+        self.link.start()  # (re)open: another env on this controller may have linked since
         self.safety.reset()
         pose = self.config.start.draw(self._rng)
         self.wrench_mapping.reset(self._rng)

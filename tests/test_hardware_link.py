@@ -1,0 +1,219 @@
+"""ControllerLink through real UDP sockets on 127.0.0.1 against a scripted fake controller:
+sequence rules, spoofed sender, fuzzed replies, watchdog, unreachable controller, pacing."""
+
+import random
+import socket
+import threading
+import time
+
+import pytest
+
+from peg_torchrl.envs.hardware.config import LinkConfig
+from peg_torchrl.envs.hardware.link import ControllerLink, ControllerRefused, ControllerUnreachable, LinkLost
+from peg_torchrl.envs.hardware.protocol import (
+    ControllerState,
+    Mode,
+    PacketType,
+    State,
+    decode,
+    encode_state,
+)
+
+
+class FakeController:
+    """Answers each command with ``script(cmd, reply)`` -> list of datagrams (bytes) or
+    (bytes, socket) pairs to send back; ``reply(cmd)`` builds the proper answer."""
+
+    def __init__(self, script=None, period_us=10_000):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.script = script or (lambda cmd, reply: [reply(cmd)])
+        self.period_us = period_us
+        self.commands = []
+        self.seq = 0
+        self.silent = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, daemon=True)
+
+    @property
+    def port(self):
+        return self.sock.getsockname()[1]
+
+    def reply(self, cmd, seq=None, echo=None):
+        if seq is None:
+            self.seq += 1
+            seq = self.seq
+        return encode_state(State(seq=seq, echo_seq=cmd.seq if echo is None else echo,
+                                  state=ControllerState.RUNNING, pose=(0.0, 0.0, float(cmd.seq), 0, 0, 0),
+                                  period_us=self.period_us, t_echo_ns=cmd.t_send_ns))
+
+    def _serve(self):
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            cmd = decode(data, expect=PacketType.COMMAND)
+            self.commands.append((time.monotonic_ns(), cmd))
+            if self.silent.is_set():
+                continue
+            for item in self.script(cmd, self.reply):
+                data, sock = item if isinstance(item, tuple) else (item, self.sock)
+                sock.sendto(data, addr)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+
+
+REALTIME = LinkConfig(realtime=True)
+
+
+def lockstep(**kw):
+    return LinkConfig(realtime=False, **kw)
+
+
+def test_exchange_and_round_trip():
+    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, lockstep()) as link:
+        st = link.start()
+        assert st.state == ControllerState.RUNNING and ctl.commands[0][1].mode == Mode.START_LINK
+        for i in range(20):
+            st = link.exchange(Mode.RUN, (0.0, 0.0, -float(i), 0.0, 0.0, 0.0))
+            assert st.echo_seq == ctl.commands[-1][1].seq and ctl.commands[-1][1].wrench[2] == -float(i)
+        s = link.stats.summary()
+        assert s["accepted"] == 21 and s["missed"] == 0 and s["rtt_us_p50"] > 0
+        assert link.local_address[0] == "127.0.0.1"
+
+
+def test_stale_duplicate_and_out_of_order_replies_are_dropped():
+    def script(cmd, reply):
+        if cmd.mode != Mode.RUN:
+            return [reply(cmd)]
+        stale = reply(cmd, echo=cmd.seq - 1)  # answers an earlier command
+        good = reply(cmd)
+        old = reply(cmd, seq=1)  # a lower sequence number than the last accepted
+        return [stale, good, good, old]
+
+    with FakeController(script) as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, lockstep()) as link:
+        link.start()
+        seqs = []
+        for _ in range(10):
+            st = link.exchange(Mode.RUN)
+            seqs.append(st.seq)
+        time.sleep(0.05)
+        link.exchange(Mode.HOLD)  # collects what was still queued
+        s = link.stats
+        assert seqs == sorted(seqs) and len(set(seqs)) == 10
+        assert s.stale >= 10 and s.duplicate >= 10 and s.out_of_order >= 10 and s.missed == 0
+
+
+def test_spoofed_sender_is_dropped_and_counted():
+    spoofer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    spoofer.bind(("127.0.0.1", 0))
+
+    def script(cmd, reply):  # a well-formed reply with the right echo, from another port, first
+        fake = encode_state(State(seq=10**6 + cmd.seq, echo_seq=cmd.seq, state=ControllerState.RUNNING,
+                                  pose=(99.0,) * 6, t_echo_ns=cmd.t_send_ns))
+        return [(fake, spoofer), reply(cmd)]
+
+    try:
+        with FakeController(script) as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, lockstep()) as link:
+            link.start()
+            for _ in range(30):
+                st = link.exchange(Mode.RUN)
+                assert st.pose[0] == 0.0  # never the spoofed state
+            assert link.stats.foreign >= 25 and link.stats.accepted == 31
+    finally:
+        spoofer.close()
+
+
+def test_fuzzed_replies_never_crash_the_link():
+    rng = random.Random(2)
+    good_len = len(encode_state(State(seq=1, echo_seq=1, state=ControllerState.RUNNING)))
+    n_junk = 0
+
+    def script(cmd, reply):
+        nonlocal n_junk
+        out = []
+        for _ in range(20):
+            if rng.random() < 0.5:
+                out.append(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 400))))
+            else:
+                out.append(reply(cmd)[: rng.randrange(good_len)])  # truncated
+            n_junk += 1
+        return [*out, reply(cmd)]
+
+    config = lockstep(watchdog_periods=100, reply_timeout_s=1.0)
+    with FakeController(script) as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, config) as link:
+        link.start()
+        for _ in range(499):
+            link.exchange(Mode.RUN)
+        assert n_junk >= 10_000 and link.stats.missed == 0
+        assert sum(link.stats.malformed.values()) == n_junk and link.stats.accepted == 500
+
+
+def test_watchdog_sends_safe_stop_and_raises_link_lost():
+    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
+        link.start()
+        for _ in range(5):
+            link.exchange(Mode.RUN)
+        ctl.silent.set()
+        cut = time.monotonic_ns()
+        lost = r"no valid reply for .* ms \(watchdog 3 periods of 10 ms\); safe-stop"
+        with pytest.raises(LinkLost, match=lost):
+            for _ in range(100):
+                link.exchange(Mode.RUN)
+        elapsed_ms = (link.lost_at_ns - cut) / 1e6
+        assert 15.0 <= elapsed_ms <= 45.0, elapsed_ms
+        time.sleep(0.05)
+        stops = [c for _, c in ctl.commands if c.mode == Mode.SAFE_STOP]
+        assert len(stops) == 3 and link.stats.safe_stops == 1
+
+
+def test_unreachable_controller_is_a_clear_error_in_bounded_time():
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]  # bound, never answers
+    try:
+        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(connect_timeout_s=0.3))
+        t = time.monotonic()
+        with pytest.raises(ControllerUnreachable, match=f"127.0.0.1:{port} did not answer within 0.3 s"):
+            link.start()
+        assert time.monotonic() - t < 1.0
+        link.close()
+    finally:
+        probe.close()
+
+
+def test_mismatched_control_period_is_refused():
+    with FakeController(period_us=20_000) as ctl, \
+            ControllerLink("127.0.0.1", ctl.port, 0.01, lockstep()) as link:
+        with pytest.raises(ControllerRefused, match="period 20000 µs is invalid: expected 10000 µs"):
+            link.start()
+
+
+def test_realtime_loop_runs_at_100_hz():
+    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
+        link.start()
+        t = time.monotonic()
+        for _ in range(50):
+            link.exchange(Mode.RUN)
+        wall = time.monotonic() - t
+        s = link.stats.summary()
+        assert 0.45 <= wall <= 0.75, wall
+        assert 85.0 <= s["loop_rate_hz"] <= 102.0, s["loop_rate_hz"]
+
+
+def test_bad_addresses_are_refused():
+    with pytest.raises(ValueError, match="host='robot.local' is invalid: expected an IPv4"):
+        ControllerLink("robot.local", 10040)
+    with pytest.raises(ValueError, match="port=0 is invalid"):
+        ControllerLink("127.0.0.1", 0)
