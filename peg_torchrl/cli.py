@@ -3,83 +3,56 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
-from tensordict.nn import TensorDictModuleBase
-from torchrl.envs.utils import RandomPolicy
 
 from peg_torchrl.conf_schema import register
+from peg_torchrl.evaluation.policies import BASELINES as POLICIES  # noqa: F401
+from peg_torchrl.evaluation.policies import ConstantActionPolicy, make_policy  # noqa: F401
 
 register()
-
-POLICIES = ("scripted", "push", "random")
-
-
-class ConstantActionPolicy(TensorDictModuleBase):
-    """Always the same discrete action (``PegAction.PUSH``: the plain-push baseline)."""
-
-    def __init__(self, action_spec, action: int):
-        super().__init__()
-        self.in_keys, self.out_keys = [], ["action"]
-        self.spec, self.action = action_spec, int(action)
-
-    def forward(self, tensordict):
-        value = torch.zeros(self.spec.shape, dtype=self.spec.dtype)
-        value[..., self.action] = 1
-        return tensordict.set("action", value)
-
-
-def make_policy(name: str, env, expert_cfg: DictConfig | None = None, seed: int = 0):
-    """A TensorDict policy by name: the scripted expert, plain push, or uniform random."""
-    from peg_torchrl.envs import ScriptedExpert
-    from peg_torchrl.envs.actions import PegAction
-
-    if name == "scripted":
-        if expert_cfg is None:
-            return ScriptedExpert(seed=seed).as_module()
-        return instantiate(expert_cfg, seed=seed).as_module()
-    if name == "push":
-        return ConstantActionPolicy(env.action_spec, PegAction.PUSH)
-    if name == "random":
-        torch.manual_seed(seed)
-        return RandomPolicy(env.action_spec)
-    raise ValueError(f"policy={name!r} is invalid: expected one of {POLICIES}")
 
 
 @hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="eval")
 def eval_main(cfg: DictConfig) -> dict:
-    """Run a policy on the task; print and save success rate and insertion time."""
-    from tqdm import tqdm
+    """``peg-eval``: run a policy (``policy=scripted|push|random`` or ``checkpoint=PATH``)
+    on the task; print and save success rate, insertion times, jams, forces and
+    penetration (JSON and Markdown), figures and optionally a video (``video=true``);
+    ``sweep=DIR`` aggregates a multirun dir. See docs/evaluation.md."""
+    from hydra.utils import get_original_cwd
 
-    from peg_torchrl.evaluation import run_episodes, summarize
+    from peg_torchrl.evaluation.run import evaluate_config, explicit_keys
 
-    if cfg.policy not in POLICIES:
-        raise ValueError(f"policy={cfg.policy!r} is invalid: expected one of {POLICIES}")
-    env = instantiate(cfg.env, seed=cfg.seed)
-    policy = make_policy(cfg.policy, env, cfg.expert, cfg.seed)
-    dt = env.base_env.config.episode.control_timestep_s
-    bar = tqdm(total=cfg.n_episodes, desc=f"peg-eval {cfg.policy}", disable=None)
+    hydra_cfg = HydraConfig.get()
+    explicit = explicit_keys(list(hydra_cfg.overrides.task))
+    return evaluate_config(cfg, hydra_cfg.runtime.output_dir, explicit=explicit,
+                           base_dir=Path(get_original_cwd()))
 
-    def progress(result):
-        bar.update(1)
-        bar.set_postfix(success=result.success, time_s=f"{result.duration_s:.2f}")
 
-    results = run_episodes(env, policy, cfg.n_episodes, dt, progress)
-    bar.close()
-    summary = summarize(results)
-    out = Path(HydraConfig.get().runtime.output_dir) / cfg.output
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"config": OmegaConf.to_container(cfg, resolve=True),
-                               **summary.to_dict()}, indent=2))
-    tmp.replace(out)
-    print(f"{cfg.policy} policy, {cfg.n_episodes} episodes: {summary.line()}")
-    print(f"saved {out}")
-    return summary.to_dict()
+def report_main(argv=None) -> int:
+    """``peg-report DIR``: aggregate a ``peg-train`` multirun dir into one table and one
+    learning-curve plot over seeds (see docs/evaluation.md)."""
+    import argparse
+
+    from peg_torchrl.evaluation.report import SweepError, report_sweep
+
+    parser = argparse.ArgumentParser(prog="peg-report", description=report_main.__doc__)
+    parser.add_argument("sweep", help="a multirun dir (outputs/multirun/train/<date>)")
+    parser.add_argument("--out", default=None, help="where report.md/.json/.png go (default: the sweep dir)")
+    parser.add_argument("--curve", default="insertion_time_ma5_s",
+                        help="metric per training episode to plot (default insertion_time_ma5_s)")
+    args = parser.parse_args(argv)
+    try:
+        report = report_sweep(args.sweep, out_dir=args.out, curve=args.curve)
+    except SweepError as exc:
+        print(f"peg-report: {exc}", file=sys.stderr)
+        return 2
+    return 0 if report.finished else 1
 
 
 DEMO_SOURCES = ("scripted", "teleop")
