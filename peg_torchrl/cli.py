@@ -149,5 +149,10 @@ def train_main(cfg: DictConfig) -> dict:
     from peg_torchrl.trainers import train
 
     hydra_cfg = HydraConfig.get()
-    return train(cfg, hydra_cfg.runtime.output_dir, user_overrides=list(hydra_cfg.overrides.task),
-                 base_dir=Path(get_original_cwd()))
+    result = train(cfg, hydra_cfg.runtime.output_dir, user_overrides=list(hydra_cfg.overrides.task),
+                   base_dir=Path(get_original_cwd()))
+    if cfg.get("objective"):
+        from peg_torchrl.evaluation.run import objective_value
+
+        return objective_value(result, cfg.objective)
+    return result

@@ -488,6 +488,9 @@ class TrainConfig:
     plots: bool = True
     eval: TrainEvalConfig = field(default_factory=TrainEvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    #: A dotted key of the run's result (``eval.success_rate``) that ``peg-train`` returns
+    #: as a float, for sweepers that optimise it (``hydra/sweeper=optuna_gail``).
+    objective: Optional[str] = None
 
 
 def register() -> None:

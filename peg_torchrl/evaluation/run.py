@@ -202,3 +202,18 @@ def explicit_keys(overrides: list[str]) -> set:
         key = o.split("=", 1)[0].lstrip("+~")
         keys.add(key)
     return keys
+
+
+def objective_value(result: dict, key: str) -> float:
+    """The float at dotted ``key`` of a ``peg-train`` result (``eval.success_rate``,
+    ``eval.insertion_time_mean_s``, ``train_wall_s``): what a sweeper optimises."""
+    value = result
+    for part in key.split("."):
+        if not isinstance(value, dict) or part not in value:
+            have = sorted(value) if isinstance(value, dict) else []
+            raise KeyError(f"objective={key!r} is invalid: {part!r} is not in the result (it has {have}); "
+                           "the eval.* keys need eval.episodes > 0")
+        value = value[part]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"objective={key!r} is invalid: it is {value!r}, expected a number")
+    return float(value)
