@@ -1,0 +1,359 @@
+"""HardwareEnv against the controller emulator through real UDP sockets on 127.0.0.1:
+specs, the simulated trajectory reproduced, a real-time episode, clamping, refused actions,
+the watchdog on both ends, each fault type through the proxy, spoofed and fuzzed packets,
+teleop and peg-train on the emulator."""
+
+import random
+import socket
+import time
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from peg_torchrl.envs import ScriptedExpert, make_env
+from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.hardware import (
+    ControllerRefused,
+    FaultConfig,
+    FaultProxy,
+    HardwareEnv,
+    LinkLost,
+    RobotEmulator,
+    make_hardware_env,
+)
+from peg_torchrl.envs.hardware.emulator import EmulatorConfig
+from peg_torchrl.envs.hardware.protocol import Command, ControllerState, Mode, encode_command
+
+torch.set_num_threads(1)
+
+# 50 µm, a 3 mm deep hole, 2.5 s episodes: the scripted expert inserts in about 1.2 s.
+TASK = dict(clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5)
+#: Lock-step with a watchdog loose enough for a loaded 2-core machine (the watchdog tests
+#: set their own).
+LOOSE = dict(realtime=False, watchdog_periods=100, reply_timeout_s=0.5)
+
+
+def wait_for(condition, timeout_s=2.0):
+    """Poll ``condition`` until true (packets in flight land within milliseconds)."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.002)
+    return True
+
+
+def task_config(**extra):
+    return TaskConfig.from_overrides(**{**TASK, **extra})
+
+
+@pytest.fixture
+def emulator():
+    with RobotEmulator(task_config(), EmulatorConfig(port=0, watchdog_periods=100)) as emu:
+        yield emu
+
+
+def hw_env(port, seed=0, link=None, transforms=True, **kw):
+    return make_hardware_env(seed, host="127.0.0.1", port=port, task=task_config(**kw.pop("task", {})),
+                             link={**LOOSE, **(link or {})}, transforms=transforms, **kw)
+
+
+def expert(epsilon=0.0, seed=0):
+    return ScriptedExpert(epsilon=epsilon, seed=seed).as_module()
+
+
+def test_specs_are_the_simulated_envs_and_check_env_specs(emulator):
+    env = hw_env(emulator.address[1])
+    sim = make_env(0, task=task_config())
+    try:
+        assert env.observation_spec == sim.observation_spec
+        assert env.action_spec == sim.action_spec
+        assert env.full_done_spec == sim.full_done_spec and env.reward_spec == sim.reward_spec
+        check_env_specs(env, seed=0)
+    finally:
+        env.close()
+    wrench = hw_env(emulator.address[1], mode="wrench", transforms=False)
+    try:
+        sim_wrench = make_env(0, task=task_config(), mode="wrench", transforms=False)
+        assert wrench.action_spec == sim_wrench.action_spec
+        check_env_specs(wrench, seed=0)
+    finally:
+        wrench.close()
+
+
+def test_same_seed_same_trajectory_as_the_simulated_env(emulator):
+    # a noisy expert (30 % random actions) exercises every action and the wiggle torques
+    env = hw_env(emulator.address[1], seed=3)
+    sim = make_env(3, task=task_config())
+    try:
+        for episode in range(2):  # the second episode checks the reset path and the RNG stream
+            hw = env.rollout(400, expert(0.3, seed=episode), break_when_any_done=True)
+            ref = sim.rollout(400, expert(0.3, seed=episode), break_when_any_done=True)
+            assert hw.shape == ref.shape, (hw.shape, ref.shape)
+            for key in ("pose", "wrench", "depth", "commanded_wrench", "penetration_um", "observation"):
+                assert torch.equal(hw["next", key], ref["next", key]), key
+                assert torch.equal(hw[key], ref[key]), key
+            for key in ("action", ("next", "reward"), ("next", "terminated"), ("next", "truncated")):
+                assert torch.equal(hw[key], ref[key]), key
+        assert bool(hw["next", "terminated"][-1])  # the expert inserted
+        assert env.base_env.link.stats.missed == 0 and env.base_env.link.stats.dropped() == 0
+    finally:
+        env.close()
+
+
+def test_a_full_episode_in_real_time(emulator):
+    env = hw_env(emulator.address[1], link={"realtime": True, "watchdog_periods": 10},
+                 task={"time_limit_s": 0.4})
+    try:
+        t = time.monotonic()
+        td = env.rollout(1000, expert(), break_when_any_done=True)
+        wall = time.monotonic() - t
+        assert td.shape[0] == 40 and bool(td["next", "truncated"][-1])
+        stats = env.base_env.stats()["link"]
+        assert 0.38 <= wall <= 1.0, wall
+        assert 80.0 <= stats["loop_rate_hz"] <= 102.0, stats
+        assert env.base_env.link.stats.missed <= 2
+    finally:
+        env.close()
+    assert wait_for(lambda: emulator.counts["stop_link"] == 1) and emulator.state == ControllerState.IDLE
+
+
+def test_ten_times_the_force_limit_is_clamped_before_sending(emulator):
+    # wrench mode with the robot's range as action space; the safety limit is 5 N down
+    env = hw_env(emulator.address[1], mode="wrench", transforms=False, task={"max_force_n": 100.0},
+                 safety={"max_down_force_n": 5.0, "max_lateral_force_n": 1.0})
+    sent = []
+    try:
+        td = env.reset()
+        for _ in range(30):
+            td.set("action", torch.tensor([10.0, -10.0, -50.0, 0.0, 0.0, 0.0]))
+            td = env.step(td)
+            sent.append(env.link.last_state.applied_wrench)  # what the controller applied
+            td = td["next"]
+        applied = np.array(sent)
+        assert applied[:, 2].min() == pytest.approx(-5.0) and np.abs(applied[:, 2]).max() <= 5.0 + 1e-12
+        assert np.abs(applied[:, :2]).max() <= 1.0 + 1e-12
+        assert env.safety.counts["clamp_Fz"] == 30 and env.safety.counts["clamp_Fx"] == 30
+        assert float(td["commanded_wrench"][2]) == pytest.approx(-5.0)
+        assert emulator.counts["limit_hit"] == 0  # nothing above the controller's own limit arrived
+    finally:
+        env.close()
+
+
+def test_discrete_push_above_the_limit_is_clamped(emulator):
+    env = hw_env(emulator.address[1], task={"push_force_n": 50.0}, safety={"max_down_force_n": 5.0})
+    try:
+        env.rollout(20, expert())
+        assert env.base_env.safety.max_abs_sent[2] == pytest.approx(5.0)
+        assert env.base_env.safety.counts["clamp_Fz"] >= 19
+    finally:
+        env.close()
+
+
+def test_actions_outside_the_action_space_are_refused_before_sending(emulator):
+    env = hw_env(emulator.address[1], transforms=False)
+    wrench = hw_env(emulator.address[1], mode="wrench", transforms=False)
+    try:
+        td = env.reset()
+        runs = emulator.counts["run"]
+        for bad in ([1, 1, 0, 0], [0, 0, 0, 0], [2, 0, 0, 0]):
+            with pytest.raises(ValueError, match="action=.*expected a one-hot of 4.*nothing was sent"):
+                env.step(td.clone().set("action", torch.tensor(bad)))
+        td = wrench.reset()
+        for bad in ([0, 0, -250.0, 0, 0, 0], [0, 0, float("nan"), 0, 0, 0], [0, 0, 0, 0, 0, 0.6]):
+            with pytest.raises(ValueError, match="expected 6 finite numbers within"):
+                wrench.step(td.clone().set("action", torch.tensor(bad)))
+        assert emulator.counts["run"] == runs
+    finally:
+        env.close()
+        wrench.close()
+
+
+def test_cut_link_trips_both_watchdogs_then_reset_rearms():
+    with RobotEmulator(task_config(), EmulatorConfig(port=0)) as emu, FaultProxy(emu.address) as proxy:
+        env = make_hardware_env(0, host="127.0.0.1", port=proxy.address[1], task=task_config(),
+                                link={"realtime": True})
+        try:
+            td = env.reset()
+            policy = expert()
+            for _ in range(20):
+                td = env.step(policy(td))["next"]
+            proxy.cut()
+            with pytest.raises(LinkLost, match="no valid reply.*safe-stop sent"):
+                for _ in range(50):
+                    td = env.step(policy(td))["next"]
+            link = env.base_env.link
+            cut_to_stop_ms = (link.lost_at_ns - proxy.cut_at_ns) / 1e6
+            assert cut_to_stop_ms <= 45.0, cut_to_stop_ms  # 30 ms watchdog + scheduling slack
+            time.sleep(0.1)
+            assert emu.state == ControllerState.WATCHDOG_HOLD  # the safe-stop could not arrive
+            trip_ms = (emu.events.watchdog_trips_ns[0] - emu.events.last_command_ns) / 1e6
+            assert 25.0 <= trip_ms <= 60.0, trip_ms
+            assert np.allclose(emu.physics.wrench_command(), 0.0)
+            proxy.restore()
+            td = env.reset()  # re-arms the controller
+            td = env.step(policy(td))["next"]
+            assert emu.state == ControllerState.RUNNING and not bool(td["done"])
+        finally:
+            env.close()
+
+
+def test_controller_watchdog_when_the_pc_stalls():
+    with RobotEmulator(task_config(), EmulatorConfig(port=0)) as emu:
+        env = make_hardware_env(0, host="127.0.0.1", port=emu.address[1], task=task_config(),
+                                link={"realtime": True})
+        try:
+            td = env.reset()
+            policy = expert()
+            for _ in range(5):
+                td = env.step(policy(td))["next"]
+            time.sleep(0.1)  # the PC stalls for 10 periods
+            with pytest.raises(LinkLost, match="controller's watchdog tripped"):
+                env.step(policy(td))
+            assert wait_for(lambda: emu.state == ControllerState.SAFE_STOPPED)  # the safe-stop lands
+            assert emu.counts["watchdog_trips"] == 1
+        finally:
+            env.close()
+
+
+FAULTS = {
+    "drop": (FaultConfig(drop=0.1), FaultConfig(drop=0.1)),
+    "delay": (FaultConfig(delay=0.2, delay_s=0.015), FaultConfig(delay=0.2, delay_s=0.015)),
+    "duplicate": (FaultConfig(duplicate=0.3), FaultConfig(duplicate=0.3)),
+    "reorder": (FaultConfig(reorder=0.3, reorder_hold_s=0.02), FaultConfig(reorder=0.3, reorder_hold_s=0.02)),
+    "corrupt": (FaultConfig(corrupt=0.2), FaultConfig(corrupt=0.2)),
+    "truncate": (FaultConfig(truncate=0.2), FaultConfig(truncate=0.2)),
+}
+
+
+@pytest.mark.parametrize("fault", sorted(FAULTS))
+def test_each_fault_type_through_the_proxy(emulator, fault):
+    up, down = FAULTS[fault]
+    with FaultProxy(emulator.address, to_controller=up, to_pc=down, seed=1) as proxy:
+        env = hw_env(proxy.address[1], link={"reply_timeout_s": 0.01},
+                     safety={"max_down_force_n": 8.0})
+        try:
+            td = env.rollout(150, expert(), break_when_any_done=True)
+            assert td.shape[0] >= 20 and bool(td["next", "done"][-1]) or td.shape[0] == 150
+            base = env.base_env
+            link, counts = base.link.stats, emulator.counts
+            assert base.safety.max_abs_sent[2] <= 8.0
+            if fault == "drop":
+                assert link.missed > 0 and proxy.counts["up_dropped"] + proxy.counts["down_dropped"] > 0
+            elif fault == "delay":
+                assert link.missed > 0 and link.stale > 0
+            elif fault == "duplicate":
+                assert link.duplicate > 0 and counts["old_seq"] > 0
+            elif fault == "reorder":
+                assert link.missed + link.out_of_order + link.stale > 0 and counts["old_seq"] > 0
+            elif fault == "corrupt":
+                assert link.malformed["crc"] > 0 and counts["malformed_crc"] > 0
+            elif fault == "truncate":
+                assert link.malformed["length"] + link.malformed["short"] > 0
+                assert counts["malformed_length"] + counts["malformed_short"] > 0
+        finally:
+            env.close()
+
+
+def test_spoofed_commands_do_not_change_the_trajectory(emulator):
+    spoofer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    spoofer.bind(("127.0.0.1", 0))
+    env = hw_env(emulator.address[1], seed=5)
+    sim = make_env(5, task=task_config())
+    policy = expert()
+    try:
+        td = env.reset()
+        ref = sim.reset()
+        for i in range(60):
+            # a foreign sender pushes hard with ever higher sequence numbers
+            bogus = Command(10**6 + i, Mode.RUN, (0.0, 0.0, -90.0, 0.0, 0.0, 0.0))
+            spoofer.sendto(encode_command(bogus), emulator.address)
+            td = env.step(policy(td))
+            ref = sim.step(policy(ref.clone()).set("action", td["action"]))
+            assert torch.equal(td["next", "pose"], ref["next", "pose"])
+            td, ref = td["next"], ref["next"]
+        assert wait_for(lambda: emulator.counts["foreign"] == 60)
+    finally:
+        env.close()
+        spoofer.close()
+
+
+def test_fuzzed_packets_never_crash_the_emulator():
+    rng = random.Random(3)
+    with RobotEmulator(task_config(), EmulatorConfig(port=0, watchdog_periods=100)) as emu:
+        fuzz = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        fuzz.bind(("127.0.0.1", 0))
+        good = encode_command(Command(5, Mode.RUN))
+        try:
+            for i in range(10_000):
+                if i % 2:
+                    data = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300)))
+                else:
+                    data = good[: rng.randrange(len(good))]
+                fuzz.sendto(data, emu.address)
+                if i % 50 == 49:
+                    time.sleep(0.001)  # let it drain: loopback drops what overflows its buffer
+            deadline = time.monotonic() + 5
+            while emu.counts["received"] < 10_000 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            malformed = sum(v for k, v in emu.counts.items() if k.startswith("malformed_"))
+            assert malformed == emu.counts["received"] >= 9_000
+            env = hw_env(emu.address[1])
+            try:  # still serving
+                td = env.rollout(10, expert())
+                assert td.shape[0] == 10
+            finally:
+                env.close()
+        finally:
+            fuzz.close()
+
+
+def test_unreachable_controller_at_reset_is_a_clear_error_in_bounded_time():
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    env = hw_env(probe.getsockname()[1], link={"connect_timeout_s": 0.5})
+    try:
+        t = time.monotonic()
+        with pytest.raises(LinkLost, match=r"did not answer within 0.5 s .*peg-robot-emulator port="):
+            env.reset()
+        assert time.monotonic() - t < 1.5
+    finally:
+        env.close()
+        probe.close()
+
+
+def test_controller_with_another_period_is_refused():
+    with RobotEmulator(task_config(control_timestep_s=0.02), EmulatorConfig(port=0)) as emu:
+        env = hw_env(emu.address[1])
+        try:
+            with pytest.raises(ControllerRefused, match="period 20000 µs is invalid: expected 10000 µs"):
+                env.reset()
+        finally:
+            env.close()
+
+
+def test_one_robot_only_and_bad_link_settings():
+    with pytest.raises(ValueError, match="num_envs=4 is invalid: expected None or 1"):
+        make_hardware_env(0, host="127.0.0.1", port=10040, num_envs=4)
+    with pytest.raises(ValueError, match="link.watchdog_periods=0"):
+        make_hardware_env(0, host="127.0.0.1", port=10040, link={"watchdog_periods": 0})
+    with pytest.raises(ValueError, match="unexpected keyword argument 'watchdog'"):
+        make_hardware_env(0, host="127.0.0.1", port=10040, link={"watchdog": 3})
+    assert isinstance(make_hardware_env(0, host="127.0.0.1", port=10040, transforms=False), HardwareEnv)
+
+
+def test_measured_force_limit_ends_the_episode_with_a_safe_stop(emulator):
+    # the hole bottom pushes back with the push force: a 6 N measured-force limit trips there
+    env = hw_env(emulator.address[1], safety={"max_measured_force_n": 6.0})
+    try:
+        td = env.rollout(400, expert(), break_when_any_done=True)
+        base = env.base_env
+        assert bool(td["next", "truncated"][-1]) and float(td["next", "physics_error"][-1]) == 1.0
+        assert len(base.safety_stops) == 1 and "measured force" in base.safety_stops[0]
+        assert wait_for(lambda: emulator.state == ControllerState.SAFE_STOPPED)
+        td = env.reset()  # the next episode re-arms
+        assert emulator.state == ControllerState.READY
+    finally:
+        env.close()
