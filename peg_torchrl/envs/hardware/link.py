@@ -361,7 +361,7 @@ class ControllerLink:
             raise ControllerRefused(
                 f"the controller's control period {st.period_us} µs is invalid: expected {expected_us} µs "
                 f"(env task.episode.control_timestep_s={self.period_s:g} s)")
+        log.log(logging.DEBUG if self.started else logging.INFO, "link: connected to the controller %s:%d "
+                "from %s:%d", self.host, self.port, *self.local_address)
         self.started = True
-        log.info("link: connected to the controller %s:%d from %s:%d", self.host, self.port,
-                 *self.local_address)
         return st
