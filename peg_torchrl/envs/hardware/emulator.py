@@ -126,6 +126,7 @@ class RobotEmulator:
         self.state = ControllerState.IDLE
         self.peer: Optional[tuple] = None
         self.steps = 0
+        self.max_abs_applied = [0.0] * 6  #: largest |component| of an applied wrench (N, N·m)
         self._seq = 0
         self._last_cmd_seq = -1
         self._limit_hit = False
@@ -272,6 +273,7 @@ class RobotEmulator:
         if self._limit_hit:
             self.counts["limit_hit"] += 1
         self.physics.set_wrench_command(clamped)
+        self.max_abs_applied = [max(m, abs(w)) for m, w in zip(self.max_abs_applied, clamped)]
         self.physics.step(self.n_substeps)
         self.task.after_step(self.physics)
         self.steps += 1
@@ -430,7 +432,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     print(f"peg-robot-emulator: listening on {host}:{port} (clearance {task.geometry.clearance_um:g} µm, "
           f"period {emulator.period_s * 1e3:g} ms)", flush=True)
     emulator.serve_forever()
-    print(f"peg-robot-emulator: stopped; counters {dict(emulator.counts)}", flush=True)
+    print(f"peg-robot-emulator: stopped; counters {dict(emulator.counts)}; max |applied wrench| "
+          f"{[round(v, 6) for v in emulator.max_abs_applied]} (N, N·m)", flush=True)
     return 0
 
 

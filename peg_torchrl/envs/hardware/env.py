@@ -128,8 +128,8 @@ class HardwareEnv(EnvBase):
                                     "clear it on the robot, then reset")
         if st.state == ControllerState.WATCHDOG_HOLD or st.status & Status.WATCHDOG:
             self.link.safe_stop()
-            raise LinkLost(f"the controller's watchdog tripped during {what} (no command reached it for "
-                           f"{self.link.config.watchdog_periods} periods): it holds; safe-stop sent")
+            raise LinkLost(f"the controller's watchdog tripped during {what} (no command reached it within "
+                           "its watchdog time, 3 periods on the emulator): it holds; safe-stop sent")
 
     def _move_to_start(self, pose: list) -> State:
         timeout = self.link.config.reset_timeout_s

@@ -101,6 +101,19 @@ class FaultProxy:
     def restore(self) -> None:
         self._cut.clear()
 
+    def inject(self, to: str, data: bytes) -> None:
+        """Send raw ``data`` to the PC (``to="pc"``, from :attr:`address`, where the PC
+        expects the controller) or to the controller (``to="controller"``, from the proxy's
+        upstream socket, where the controller expects the PC): fuzzing either end."""
+        if to == "pc":
+            if self.client is None:
+                raise RuntimeError("no PC has sent through the proxy yet")
+            self.front.sendto(data, self.client)
+        elif to == "controller":
+            self.back.sendto(data, self.upstream)
+        else:
+            raise ValueError(f"to={to!r} is invalid: expected 'pc' or 'controller'")
+
     # --- forwarding ---------------------------------------------------------------
     def _out(self, direction: str, data: bytes) -> None:
         try:
