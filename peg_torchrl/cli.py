@@ -26,12 +26,16 @@ def eval_main(cfg: DictConfig) -> dict:
     ``sweep=DIR`` aggregates a multirun dir. See docs/evaluation.md."""
     from hydra.utils import get_original_cwd
 
-    from peg_torchrl.evaluation.run import evaluate_config, explicit_keys
+    from peg_torchrl.evaluation.run import USER_ERRORS, evaluate_config, explicit_keys
 
     hydra_cfg = HydraConfig.get()
     explicit = explicit_keys(list(hydra_cfg.overrides.task))
-    return evaluate_config(cfg, hydra_cfg.runtime.output_dir, explicit=explicit,
-                           base_dir=Path(get_original_cwd()))
+    try:
+        return evaluate_config(cfg, hydra_cfg.runtime.output_dir, explicit=explicit,
+                               base_dir=Path(get_original_cwd()))
+    except USER_ERRORS as exc:  # bad input: one message, no traceback
+        print(f"peg-eval: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def report_main(argv=None) -> int:

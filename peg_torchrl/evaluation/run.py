@@ -29,6 +29,20 @@ class EvalConfigError(ValueError):
     """An eval config value that cannot be evaluated with."""
 
 
+def _user_errors() -> tuple:
+    from peg_torchrl.evaluation.plots import PlotDataError
+    from peg_torchrl.evaluation.policies import PolicyEnvMismatchError, PolicyLoadError
+    from peg_torchrl.evaluation.report import SweepError
+    from peg_torchrl.evaluation.video import RendererUnavailableError
+
+    return (EvalConfigError, PolicyLoadError, PolicyEnvMismatchError, SweepError, PlotDataError,
+            RendererUnavailableError)
+
+
+#: Errors caused by the user's input: ``peg-eval`` prints their message alone.
+USER_ERRORS = _user_errors()
+
+
 def _write_text(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
