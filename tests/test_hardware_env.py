@@ -357,3 +357,22 @@ def test_measured_force_limit_ends_the_episode_with_a_safe_stop(emulator):
         assert emulator.state == ControllerState.READY
     finally:
         env.close()
+
+
+def test_emergency_stop_is_reported_and_refuses_until_released(emulator):
+    env = hw_env(emulator.address[1])
+    try:
+        td = env.reset()
+        policy = expert()
+        td = env.step(policy(td))["next"]
+        emulator.press_estop()
+        with pytest.raises(ControllerRefused, match="emergency stop during the episode"):
+            env.step(policy(td))
+        with pytest.raises(ControllerRefused, match="emergency stop during reset"):
+            env.reset()
+        assert emulator.counts["refused_estop"] >= 2
+        emulator.release_estop()
+        td = env.step(policy(env.reset()))
+        assert emulator.state == ControllerState.RUNNING and not bool(td["next", "done"])
+    finally:
+        env.close()

@@ -13,7 +13,9 @@
   resulting state: on a perfect link the hardware env reproduces the simulated trajectory;
 - ``HOLD``/``SAFE_STOP`` hold position with zero wrench (safe-stop latches until ``RESET``);
 - the watchdog: with no command for ``watchdog_periods`` periods while running, hold
-  position, zero the commanded wrench and refuse ``RUN`` until ``RESET``.
+  position, zero the commanded wrench and refuse ``RUN`` until ``RESET``;
+- an emergency stop (:meth:`RobotEmulator.press_estop`, SIGUSR1 to the process toggles
+  it): ``ESTOP`` in every reply, ``RUN`` and ``RESET`` refused until released.
 
 Holding freezes the simulation (an ideal position hold). Commands with a sequence number
 not above the last one are dropped (duplicates, reordered or delayed packets), as are
@@ -130,6 +132,7 @@ class RobotEmulator:
         self._seq = 0
         self._last_cmd_seq = -1
         self._limit_hit = False
+        self.estop = False  #: the emulated emergency stop (press_estop / release_estop, SIGUSR1)
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -233,9 +236,25 @@ class RobotEmulator:
         self.events.last_command_ns = time.monotonic_ns()
         self._reply(cmd, addr)
 
+    def press_estop(self) -> None:
+        """Press the emulated emergency stop: hold, zero wrench, refuse RUN and RESET, and
+        report ``ESTOP`` until :meth:`release_estop` (an operator on a real robot)."""
+        self.estop = True
+        self.physics.set_wrench_command(ZERO6)
+        log.warning("emulator: EMERGENCY STOP pressed")
+
+    def release_estop(self) -> None:
+        self.estop = False
+        if self.state == ControllerState.RUNNING:
+            self.state = ControllerState.HOLDING
+        log.warning("emulator: emergency stop released")
+
     def _apply(self, cmd: Command) -> None:
         c = self.counts
         c[cmd.mode.name.lower()] += 1
+        if self.estop and cmd.mode in (Mode.RESET, Mode.RUN):
+            c["refused_estop"] += 1
+            return
         if cmd.mode == Mode.RESET:
             with self.physics.reset_context():
                 self.task.start_episode(self.physics, cmd.start_pose)
@@ -283,7 +302,7 @@ class RobotEmulator:
                         self.task.penetration_um)
 
     def _status(self) -> Status:
-        s = Status.NONE
+        s = Status.ESTOP if self.estop else Status.NONE
         if self._limit_hit:
             s |= Status.LIMIT_HIT
         if self.state == ControllerState.FAULT:
@@ -370,6 +389,8 @@ Runs the simulated peg-in-hole task behind the YRC1000 UDP protocol (docs/protoc
 then, in another shell:
   peg-eval env=hardware env.host=127.0.0.1 env.port=10040
 
+SIGUSR1 presses / releases the emulated emergency stop; SIGINT/SIGTERM stop the emulator.
+
 keys: host, port (0: a free port), peer_host (null: any sender), watchdog_periods,
 robot_max_force_n, robot_max_torque_nm, session_timeout_s, clearance_um, task.<group>.<field>
 (as env.task.* of env=sim), duration_s, log_level.
@@ -422,8 +443,12 @@ def main(argv: Optional[list[str]] = None) -> int:
     def stop(signum, frame):
         emulator._stop.set()
 
+    def toggle_estop(signum, frame):
+        emulator.release_estop() if emulator.estop else emulator.press_estop()
+
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGUSR1, toggle_estop)
     if app.duration_s is not None:
         timer = threading.Timer(app.duration_s, emulator._stop.set)
         timer.daemon = True
