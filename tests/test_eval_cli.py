@@ -13,6 +13,7 @@ from hydra import compose, initialize_config_module
 
 from peg_torchrl.conf_schema import register
 from peg_torchrl.evaluation.plots import image_size, plot_training
+from peg_torchrl.evaluation.plots import main as plots_main
 from peg_torchrl.evaluation.policies import PolicyEnvMismatchError, PolicyLoadError, load_eval_policy
 from peg_torchrl.evaluation.run import EvalConfigError, evaluate_config, objective_value
 from peg_torchrl.trainers import train
@@ -64,12 +65,15 @@ def test_eval_of_a_run_dir_writes_summary_and_figures(run_dir, tmp_path):
     assert set(out["figures"]) == {"fig7", "fig8", "fig9"}
 
 
-def test_fig8_reads_the_csv_logs_of_the_run(run_dir, tmp_path):
+def test_fig8_reads_the_csv_logs_of_the_run(run_dir, tmp_path, capsys):
     out = plot_training(run_dir, tmp_path / "fig8.png")
     assert image_size(out) == (750, 780) and out.stat().st_size > 10_000
     (tmp_path / "empty").mkdir()
     with pytest.raises(ValueError, match="no training metrics"):
         plot_training(tmp_path / "empty")
+    assert plots_main([str(run_dir), "--out", str(tmp_path / "cli.png")]) == 0
+    assert image_size(tmp_path / "cli.png") == (750, 780)
+    assert plots_main([str(tmp_path / "empty")]) == 2 and "no training metrics" in capsys.readouterr().err
 
 
 def test_half_finished_run_and_checkpoint_file_load_the_same_weights(run_dir, tmp_path):

@@ -20,6 +20,7 @@ from peg_torchrl.cli import report_main
 from peg_torchrl.conf_schema import register
 from peg_torchrl.evaluation.plots import image_size
 from peg_torchrl.evaluation.report import SweepError, mean_ci95, report_sweep
+from peg_torchrl.evaluation.run import evaluate_config
 from peg_torchrl.trainers import build_env, train
 from peg_torchrl.trainers.run import prepare_demos
 
@@ -82,6 +83,11 @@ def test_joblib_multirun_and_its_report(sweep, tmp_path):
     assert (width, height) == (800, 480)
     data = json.loads((tmp_path / "report.json").read_text())
     assert data["finished"] and len(data["runs"]) == 4
+    # peg-eval sweep=DIR: the same report into the eval's run dir
+    with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=[f"sweep={sweep}"])
+    out = evaluate_config(cfg, tmp_path / "eval")
+    assert out["finished"] and (tmp_path / "eval" / "report.md").read_text() == md
 
 
 def test_report_names_missing_incomplete_and_failed_runs(sweep, tmp_path, capsys):
@@ -106,6 +112,13 @@ def test_report_names_missing_incomplete_and_failed_runs(sweep, tmp_path, capsys
     # the command: same report, exit status 1 while runs are not finished
     assert report_main([str(broken), "--out", str(tmp_path / "cmd")]) == 1
     assert "**failed**" in capsys.readouterr().out
+
+
+def test_mean_ci95_hand_computed():
+    # 1, 2, 3: mean 2, s = 1, t(0.975, 2) = 4.302653 -> 2 +- 4.302653 / sqrt(3)
+    mean, lo, hi = mean_ci95([1.0, 2.0, 3.0])
+    assert mean == 2.0 and hi - mean == pytest.approx(4.302653 / math.sqrt(3), rel=1e-6)
+    assert mean_ci95([5.0]) == (5.0, None, None) and math.isnan(mean_ci95([])[0])
 
 
 def test_empty_and_wrong_dirs(tmp_path, capsys):

@@ -77,7 +77,7 @@ def insertion_time(success: bool, steps: int, control_timestep_s: float,
     """Seconds to success, or the time limit for a failed episode (its own length when no
     limit is known)."""
     if success or time_limit_s is None:
-        return steps * control_timestep_s
+        return round(steps * control_timestep_s, 9)
     return float(time_limit_s)
 
 

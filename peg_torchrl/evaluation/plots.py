@@ -8,6 +8,7 @@
   each chose over one episode.
 
 Each takes plain data (episode results with traces, a run dir) and returns the PNG path.
+Command line (Fig. 8 of a run dir): ``python -m peg_torchrl.evaluation.plots RUN_DIR [--out F.png]``.
 """
 
 from __future__ import annotations
@@ -149,6 +150,9 @@ def plot_training(run_dir, out=None, title: str = "") -> Path:
             ax.legend(fontsize=8)
         ax.set_ylabel(label, fontsize=9)
         ax.grid(alpha=0.3)
+    from matplotlib.ticker import MaxNLocator
+
+    axes[-1].xaxis.set_major_locator(MaxNLocator(integer=True))
     axes[-1].set_xlabel("training episode")
     fig.suptitle(title or f"training: {run_dir.name}")
     return _save(fig, out if out is not None else run_dir / "fig8_training.png")
@@ -211,5 +215,26 @@ def image_size(path) -> tuple[int, int]:
     return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
 
 
+def main(argv=None) -> int:
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(description="Fig. 8 (generator reward, discriminator loss, "
+                                     "5-episode mean insertion time) of a peg-train run dir")
+    parser.add_argument("run_dir")
+    parser.add_argument("--out", default=None, help="PNG file (default RUN_DIR/fig8_training.png)")
+    args = parser.parse_args(argv)
+    try:
+        print(plot_training(args.run_dir, args.out))
+    except PlotDataError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
 __all__ = ["PlotDataError", "image_size", "plot_traces", "plot_training", "plot_untrained_vs_trained",
            "training_curves"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
