@@ -127,10 +127,12 @@ def evaluate_config(cfg: DictConfig, run_dir, explicit: Optional[set] = None,
         bar.update(1)
         bar.set_postfix(success=result.success, time_s=f"{result.duration_s:.2f}")
 
-    summary, episodes = evaluate_policy(env, policy, cfg.n_episodes, cfg.seed, cfg.traces, progress)
+    traces = max(cfg.traces, 1) if cfg.compare_untrained else cfg.traces  # Fig. 9 needs one
+    summary, episodes = evaluate_policy(env, policy, cfg.n_episodes, cfg.seed, traces, progress)
     bar.close()
     out: dict[str, Any] = {"config": OmegaConf.to_container(cfg, resolve=True), "policy": policy_name,
-                           "policy_source": loaded.source if loaded else None, **summary.to_dict()}
+                           "policy_source": loaded.source if loaded else None,
+                           "env": OmegaConf.to_container(env_cfg, resolve=True), **summary.to_dict()}
     markdown = summary.markdown(f"{label}, {cfg.n_episodes} episodes, seed {cfg.seed}")
     lines = [f"{label} policy, {cfg.n_episodes} episodes: {summary.line()}"]
     untrained_eps = None

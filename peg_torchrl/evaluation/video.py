@@ -246,6 +246,10 @@ def record_video(make_env: Callable[[], Any], policy, path, episodes: int = 2, s
     if env.batch_size:
         raise ValueError(f"record_video needs an unbatched env, got batch size {tuple(env.batch_size)}")
     base = getattr(env, "base_env", env)
+    if getattr(base, "dm_envs", None) is None:
+        env.close()
+        raise RendererUnavailableError(f"video needs the simulated env (env=sim), got {type(base).__name__}: "
+                                       "there is no simulation to render")
     physics = base.dm_envs[0].physics
     config = base.config
     dt = config.episode.control_timestep_s
