@@ -245,8 +245,9 @@ def run_episodes(
 
     ``control_timestep_s`` and ``time_limit_s`` default to the task's (for an env from
     :func:`~peg_torchrl.envs.make_env`); a failed episode counts ``time_limit_s``.
-    ``traces``: keep per-step arrays (:data:`TRACE_KEYS`) of the first ``traces``
-    episodes in :attr:`EpisodeResult.trace`."""
+    ``traces``: keep per-step arrays (:data:`TRACE_KEYS`) in :attr:`EpisodeResult.trace`
+    for the first ``traces`` episodes to *start* (simulation 0, 1, ... of a batch first),
+    so the traced episodes are not biased towards the short ones."""
     if n_episodes < 1:
         raise ValueError(f"n_episodes={n_episodes!r} is invalid: expected >= 1")
     task_dt, task_limit = _task_times(env)
@@ -261,6 +262,8 @@ def run_episodes(
     max_force = np.zeros(n_sims)
     depth_hist: list[list[float]] = [[] for _ in range(n_sims)]
     trace_rows: list[list] = [[] for _ in range(n_sims)]
+    tracing = [i < traces for i in range(n_sims)]   # does sim i's current episode keep a trace
+    started_traces = sum(tracing)
     has_wrench = "wrench" in td.keys()
 
     def flat(t, key):
@@ -280,7 +283,7 @@ def run_episodes(
             if has_wrench:
                 wrench = flat(nxt, "wrench")
                 max_wrist = np.maximum(max_wrist, np.linalg.norm(wrench[:, :3], axis=1))
-            keep = traces > 0 and len(results) < traces
+            keep = any(tracing)
             if keep:
                 pose, cmd = flat(nxt, "pose"), flat(nxt, "commanded_wrench")
                 wrench_rows = flat(nxt, "wrench") if has_wrench else np.full((n_sims, 6), np.nan)
@@ -288,7 +291,7 @@ def run_episodes(
                 index = action.argmax(-1).numpy() if action.shape[-1] > 1 else np.full(n_sims, -1)
             for i in range(n_sims):
                 depth_hist[i].append(float(depth[i]))
-                if keep:
+                if tracing[i]:
                     trace_rows[i].append((pose[i], wrench_rows[i], cmd[i], float(depth[i]), int(index[i])))
             done = flat(nxt, "done")[:, 0]
             for i in np.flatnonzero(done):
@@ -297,7 +300,7 @@ def run_episodes(
                 success = bool(flat(nxt, "terminated")[i, 0])
                 physics_error = bool(flat(nxt, "physics_error")[i, 0] > 0)
                 trace = None
-                if trace_rows[i] and len(results) < traces:
+                if tracing[i] and trace_rows[i]:
                     rows = trace_rows[i]
                     trace = {"t": np.arange(1, len(rows) + 1) * dt,
                              "pose": np.stack([r[0] for r in rows]),
@@ -320,6 +323,8 @@ def run_episodes(
                 )
                 max_pen[i] = max_wrist[i] = max_force[i] = 0.0
                 depth_hist[i], trace_rows[i] = [], []
+                tracing[i] = started_traces < traces   # the episode that starts next on sim i
+                started_traces += tracing[i]
                 if len(results) < n_episodes:
                     results.append(result)
                     if progress is not None:
