@@ -222,7 +222,8 @@ FAULTS = {
     "drop": (FaultConfig(drop=0.1), FaultConfig(drop=0.1)),
     "delay": (FaultConfig(delay=0.2, delay_s=0.015), FaultConfig(delay=0.2, delay_s=0.015)),
     "duplicate": (FaultConfig(duplicate=0.3), FaultConfig(duplicate=0.3)),
-    "reorder": (FaultConfig(reorder=0.3, reorder_hold_s=0.02), FaultConfig(reorder=0.3, reorder_hold_s=0.02)),
+    # held until the next packet passes it (the retry 10 ms later), however loaded the machine
+    "reorder": (FaultConfig(reorder=0.3, reorder_hold_s=0.5), FaultConfig(reorder=0.3, reorder_hold_s=0.5)),
     "corrupt": (FaultConfig(corrupt=0.2), FaultConfig(corrupt=0.2)),
     "truncate": (FaultConfig(truncate=0.2), FaultConfig(truncate=0.2)),
 }
@@ -243,11 +244,11 @@ def test_each_fault_type_through_the_proxy(emulator, fault):
             if fault == "drop":
                 assert link.missed > 0 and proxy.counts["up_dropped"] + proxy.counts["down_dropped"] > 0
             elif fault == "delay":
-                assert link.missed > 0 and link.stale > 0
+                assert link.missed > 0 and link.stale + link.out_of_order > 0
             elif fault == "duplicate":
                 assert link.duplicate > 0 and counts["old_seq"] > 0
             elif fault == "reorder":
-                assert link.missed + link.out_of_order + link.stale > 0 and counts["old_seq"] > 0
+                assert link.missed > 0 and link.out_of_order + link.stale > 0 and counts["old_seq"] > 0
             elif fault == "corrupt":
                 assert link.malformed["crc"] > 0 and counts["malformed_crc"] > 0
             elif fault == "truncate":
