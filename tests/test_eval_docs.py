@@ -38,11 +38,11 @@ def test_command_lines_compose():
     assert sum(c.startswith("peg-eval") for c in commands) >= 8
     assert sum(c.startswith("peg-train") for c in commands) >= 5
     optuna = importlib.util.find_spec("hydra_plugins.hydra_optuna_sweeper") is not None
-    for command in commands:
-        if "optuna" in command and not optuna:
-            continue  # the optional extra is not installed here
-        name = "eval" if command.startswith("peg-eval") else "config"
-        args = [a for a in shlex.split(command)[1:] if a != "-m"]
-        args = [a.split(",")[0] if not a.startswith(("hydra", "env.obs_keys")) else a for a in args]
-        with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
+    with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
+        for command in commands:
+            if "optuna" in command and not optuna:
+                continue  # the optional extra is not installed here
+            name = "eval" if command.startswith("peg-eval") else "config"
+            args = [a for a in shlex.split(command)[1:] if a != "-m"]
+            args = [a.split(",")[0] if not a.startswith(("hydra", "env.obs_keys")) else a for a in args]
             compose(config_name=name, overrides=args, return_hydra_config=True)
