@@ -100,7 +100,7 @@ def episodes_under_loss(port: int, loss: float, n_episodes: int, seed: int) -> d
                                 link={"realtime": True}, safety={"max_down_force_n": LIMIT_N})
         base = env.base_env
         policy = ScriptedExpert(seed=seed).as_module()
-        completed = success = lost = 0
+        completed = success = lost = lost_controller = 0
         steps = []
         applied_max = 0.0
         t0 = time.monotonic()
@@ -118,14 +118,16 @@ def episodes_under_loss(port: int, loss: float, n_episodes: int, seed: int) -> d
                         break
                     td = td["next"]
                 steps.append(n)
-            except LinkLost:
+            except LinkLost as e:
                 lost += 1
+                lost_controller += "controller's watchdog" in str(e)
                 time.sleep(0.05)
         wall = time.monotonic() - t0
         s = base.link.stats.summary()
         env.close()
         return {"loss": loss, "episodes": n_episodes, "completed": completed, "successes": success,
-                "link_lost": lost, "safe_stops": s["safe_stops"], "safety_stops": len(base.safety_stops),
+                "link_lost": lost, "link_lost_by_controller_watchdog": lost_controller,
+                "safe_stops": s["safe_stops"], "safety_stops": len(base.safety_stops),
                 "max_sent_fz_n": base.safety.max_abs_sent[2], "max_applied_fz_n": applied_max,
                 "limit_n": LIMIT_N, "missed": s["missed"], "sent": s["sent"], "stale": s["stale"],
                 "wall_s": wall, "mean_steps_completed": float(np.mean(steps)) if steps else None}
@@ -217,7 +219,8 @@ def main() -> None:
             r = episodes_under_loss(port, loss, args.episodes, args.seed)
             results["loss"].append(r)
             print(f"loss {loss * 100:4.0f} %: {r['completed']}/{r['episodes']} episodes completed "
-                  f"({r['successes']} inserted), {r['safe_stops']} safe-stops ({r['link_lost']} link lost), "
+                  f"({r['successes']} inserted), {r['safe_stops']} safe-stops ({r['link_lost']} link lost, "
+                  f"{r['link_lost_by_controller_watchdog']} of them by the controller's watchdog), "
                   f"max Fz sent {r['max_sent_fz_n']:.3f} N / applied {r['max_applied_fz_n']:.3f} N "
                   f"(limit {LIMIT_N:g} N)", flush=True)
         results["cut"] = c = cut_to_stop(port, args.cuts, args.seed)
