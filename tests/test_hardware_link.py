@@ -212,6 +212,19 @@ def test_realtime_loop_runs_at_100_hz():
         assert 85.0 <= s["loop_rate_hz"] <= 102.0, s["loop_rate_hz"]
 
 
+def test_late_loop_counts_an_overrun_and_an_idle_gap_does_not():
+    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
+        link.start()
+        for _ in range(3):
+            link.exchange(Mode.RUN)
+        time.sleep(0.025)  # the caller took 2.5 periods
+        link.exchange(Mode.RUN)
+        assert link.stats.overruns == 1
+        time.sleep(0.2)  # idle between episodes
+        link.exchange(Mode.HOLD)
+        assert link.stats.overruns == 1
+
+
 def test_bad_addresses_are_refused():
     with pytest.raises(ValueError, match="host='robot.local' is invalid: expected an IPv4"):
         ControllerLink("robot.local", 10040)

@@ -87,7 +87,7 @@ class LinkStats:
     stop_acks: int = 0  #: replies to safe-stop packets (sent without waiting)
     malformed: Counter = field(default_factory=Counter)  #: by PacketError reason
     send_errors: int = 0
-    overruns: int = 0  #: real-time sends later than one period behind schedule
+    overruns: int = 0  #: real-time sends over a period late (after a gap under 5 periods)
     safe_stops: int = 0
     links_lost: int = 0
     rtt_ns: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
@@ -260,9 +260,8 @@ class ControllerLink:
         period_ns = int(round(self.period_s * 1e9))
         now = time.monotonic_ns()
         if self._next_tick_ns is None or now - self._next_tick_ns > period_ns:
-            if self._next_tick_ns is not None and self._last_send_ns is not None \
-                    and now - self._last_send_ns < 2 * period_ns:
-                self.stats.overruns += 1
+            if self._last_send_ns is not None and now - self._last_send_ns < 5 * period_ns:
+                self.stats.overruns += 1  # a late loop; a longer gap is an idle link
             self._next_tick_ns = now
         else:
             while True:
