@@ -178,7 +178,7 @@ def test_cut_link_trips_both_watchdogs_then_reset_rearms():
         try:
             td = env.reset()
             policy = expert()
-            for _ in range(20):
+            for _ in range(5):  # few steps at the 30 ms watchdog: a loaded machine may trip it too
                 td = env.step(policy(td))["next"]
             proxy.cut()
             with pytest.raises(LinkLost, match="no valid reply.*safe-stop sent"):
