@@ -188,7 +188,7 @@ def plot_untrained_vs_trained(untrained: list[EpisodeResult], trained: list[Epis
     for ax in (ax_s, ax_t):
         ax.set_xticks([0, 1], [f"{n}\n(n={len(e)})" for n, e in zip(names, (untrained, trained))])
         ax.grid(alpha=0.3, axis="y")
-    ax_s.set_ylabel("success rate (%), Wilson 95 % CI")
+    ax_s.set_ylabel("success rate (%),\nWilson 95 % CI")
     ax_s.set_ylim(0, 105)
     ax_t.set_ylabel("insertion time (s),\nfailures at the limit")
     for row, (name, eps) in enumerate(zip(names, (untrained, trained)), start=1):
@@ -199,7 +199,7 @@ def plot_untrained_vs_trained(untrained: list[EpisodeResult], trained: list[Epis
         ax.set_yticks(range(4), ACTION_NAMES)
         ax.set_ylim(-0.5, 3.5)
         outcome = f"success in {ep.duration_s:.2f} s" if ep.success else ep.outcome.replace("_", " ")
-        ax.set_title(f"{name} policy: actions over one episode ({outcome})", fontsize=10)
+        ax.set_title(f"{name} policy: actions over its first episode ({outcome})", fontsize=10)
         ax.set_xlabel("time (s)")
         ax.grid(alpha=0.3)
     fig.suptitle(title or "untrained vs trained policy on the same starts")
