@@ -3,13 +3,14 @@ checkpoint file), the JSON/Markdown summary, Fig. 7/8/9, and the bad inputs (mis
 foreign checkpoint, mismatched observation spec) with one clear message each."""
 
 import json
+import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from peg_torchrl.cli import eval_main
 from peg_torchrl.conf_schema import register
 from peg_torchrl.evaluation.plots import image_size, plot_training
 from peg_torchrl.evaluation.plots import main as plots_main
@@ -140,16 +141,14 @@ def test_bad_eval_values_fail_naming_the_setting(tmp_path, overrides, match):
         evaluate_config(eval_cfg(*overrides), tmp_path)
 
 
-def test_peg_eval_command_reports_a_missing_checkpoint(tmp_path, monkeypatch, capsys):
-    # the peg-eval entry point, in this process (the command is eval_main)
-    monkeypatch.setattr(sys, "argv", ["peg-eval", f"checkpoint={tmp_path / 'missing'}",
-                                      f"hydra.run.dir={tmp_path / 'out'}"])
-    with pytest.raises(SystemExit) as info:
-        eval_main()
-    assert info.value.code == 2
-    err = capsys.readouterr().err
-    assert err.strip().startswith(f"peg-eval: checkpoint='{tmp_path / 'missing'}' does not exist")
-    assert "Traceback" not in err
+def test_peg_eval_command_reports_a_missing_checkpoint(tmp_path):
+    # a process of its own: Hydra's job logging would keep handlers on this process's streams
+    cmd = [str(Path(sys.executable).parent / "peg-eval"), f"checkpoint={tmp_path / 'missing'}",
+           f"hydra.run.dir={tmp_path / 'out'}"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2
+    assert out.stderr.strip().startswith(f"peg-eval: checkpoint='{tmp_path / 'missing'}' does not exist")
+    assert "Traceback" not in out.stderr
 
 
 def test_objective_value_for_sweepers():
