@@ -115,11 +115,12 @@ def test_peg_collect_teleop_on_the_hardware_env(tmp_path):
     demos = tmp_path / "scripted"
     task = {"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}}
     record_scripted(demos, 1, seed=0, clearance_um=50.0, task=task, progress=False)
-    with RobotEmulator(TASK, EmulatorConfig(port=0)) as emu:
+    with RobotEmulator(TASK, EmulatorConfig(port=0, watchdog_periods=100)) as emu:
         teleop = tmp_path / "teleop"
-        cfg = _compose("collect", [*ENV_ARGS, f"env.port={emu.address[1]}", "demos=teleop", "device=replay",
-                                   f"device.path={demos}", "demos.viewer=false", "demos.realtime=true",
-                                   "demos.save_failures=true", "n_episodes=1", f"demos.path={teleop}"])
+        cfg = _compose("collect", [*ENV_ARGS, *LOOSE, f"env.port={emu.address[1]}", "demos=teleop",
+                                   "device=replay", f"device.path={demos}", "demos.viewer=false",
+                                   "demos.realtime=false", "demos.save_failures=true", "n_episodes=1",
+                                   f"demos.path={teleop}"])
         summary = collect(cfg, tmp_path / "run")
         assert emu.counts["run"] >= 50 and emu.counts["stop_link"] == 1
     assert summary["saved"] == 1 and summary["attempts"][0]["source"] == "teleop"

@@ -42,14 +42,21 @@ def command_lines(text):
                 yield shlex.split(line)
 
 
+LOOSE_LINK = {"realtime": False, "watchdog_periods": 100, "reply_timeout_s": 0.5}
+
+
 def test_python_example_runs_against_the_emulator():
     torch.set_num_threads(1)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     (code,) = blocks(HARDWARE, "python")
-    code = code.replace("RobotEmulator(task)", f"RobotEmulator(task, EmulatorConfig(port={port}))")
-    code = code.replace("port=10040", f"port={port}")
+    # Lock-step with loose watchdogs: the example's real-time run is what a loaded 2-core
+    # machine cannot promise (real time is tested in test_hardware_env/test_hardware_link).
+    code = code.replace("RobotEmulator(task)",
+                        f"RobotEmulator(task, EmulatorConfig(port={port}, watchdog_periods=100))")
+    assert code.count("port=10040, task=task)") == 1, code
+    code = code.replace("port=10040, task=task)", f"port={port}, task=task, link={LOOSE_LINK!r})")
     namespace = {}
     exec(compile("from peg_torchrl.envs.hardware.emulator import EmulatorConfig\n" + code,
                  "hardware.md example", "exec"), namespace)

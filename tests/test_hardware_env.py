@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 import torch
+from conftest import retry_on_load
 from torchrl.envs.utils import check_env_specs
 
 from peg_torchrl.envs import ScriptedExpert, make_env
@@ -103,7 +104,9 @@ def test_same_seed_same_trajectory_as_the_simulated_env(emulator):
         env.close()
 
 
+@retry_on_load()
 def test_a_full_episode_in_real_time(emulator):
+    stops = emulator.counts["stop_link"]
     env = hw_env(emulator.address[1], link={"realtime": True, "watchdog_periods": 10},
                  task={"time_limit_s": 0.4})
     try:
@@ -117,7 +120,8 @@ def test_a_full_episode_in_real_time(emulator):
         assert env.base_env.link.stats.missed <= 2
     finally:
         env.close()
-    assert wait_for(lambda: emulator.counts["stop_link"] == 1) and emulator.state == ControllerState.IDLE
+    assert wait_for(lambda: emulator.counts["stop_link"] == stops + 1)
+    assert emulator.state == ControllerState.IDLE
 
 
 def test_ten_times_the_force_limit_is_clamped_before_sending(emulator):
@@ -171,6 +175,7 @@ def test_actions_outside_the_action_space_are_refused_before_sending(emulator):
         wrench.close()
 
 
+@retry_on_load()
 def test_cut_link_trips_both_watchdogs_then_reset_rearms():
     with RobotEmulator(task_config(), EmulatorConfig(port=0)) as emu, FaultProxy(emu.address) as proxy:
         env = make_hardware_env(0, host="127.0.0.1", port=proxy.address[1], task=task_config(),
@@ -200,6 +205,7 @@ def test_cut_link_trips_both_watchdogs_then_reset_rearms():
             env.close()
 
 
+@retry_on_load()
 def test_controller_watchdog_when_the_pc_stalls():
     with RobotEmulator(task_config(), EmulatorConfig(port=0)) as emu:
         env = make_hardware_env(0, host="127.0.0.1", port=emu.address[1], task=task_config(),

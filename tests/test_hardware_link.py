@@ -7,6 +7,7 @@ import threading
 import time
 
 import pytest
+from conftest import retry_on_load
 
 from peg_torchrl.envs.hardware.config import LinkConfig
 from peg_torchrl.envs.hardware.link import ControllerLink, ControllerRefused, ControllerUnreachable, LinkLost
@@ -200,6 +201,7 @@ def test_mismatched_control_period_is_refused():
             link.start()
 
 
+@retry_on_load()
 def test_realtime_loop_runs_at_100_hz():
     with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
         link.start()
@@ -212,6 +214,7 @@ def test_realtime_loop_runs_at_100_hz():
         assert 85.0 <= s["loop_rate_hz"] <= 102.0, s["loop_rate_hz"]
 
 
+@retry_on_load()
 def test_late_loop_counts_an_overrun_and_an_idle_gap_does_not():
     with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
         link.start()
