@@ -139,12 +139,13 @@ def plot(table: dict, out: Path) -> None:
     for algo, data in table.items():
         rows = data["rows"]
         x = [r["step"] for r in rows]
-        for ax, key, scale in ((axes[0], "success", 100), (axes[1], "time", 1)):
+        # bands: the 95 % t-interval, clipped to what the quantity can be (0-100 %, 0-30 s)
+        for ax, key, scale, top in ((axes[0], "success", 100, 100.0), (axes[1], "time", 1, 30.0)):
             m = np.array([r[key][0] for r in rows]) * scale
             h = np.nan_to_num(np.array([r[key][1] for r in rows])) * scale
             style = "s" if algo == "bc" else "-o"
             ax.plot(x, m, style, label=algo, ms=4)
-            ax.fill_between(x, m - h, m + h, alpha=0.2)
+            ax.fill_between(x, np.clip(m - h, 0.0, top), np.clip(m + h, 0.0, top), alpha=0.2)
     axes[0].set_ylabel("success rate (%)")
     axes[1].set_ylabel("mean insertion time (s, failures at 30 s)")
     for ax in axes:
