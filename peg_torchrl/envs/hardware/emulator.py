@@ -34,7 +34,7 @@ import socket
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Optional
 
 from peg_torchrl.envs.config import TaskConfig
@@ -51,6 +51,7 @@ from peg_torchrl.envs.hardware.protocol import (
     decode,
     encode_state,
 )
+from peg_torchrl.envs.hardware.serving import Serving
 
 log = logging.getLogger("peg_torchrl.hardware.emulator")
 
@@ -100,7 +101,7 @@ class EmulatorEvents:
     safe_stops_ns: list = field(default_factory=list)
 
 
-class RobotEmulator:
+class RobotEmulator(Serving):
     """The emulated YRC1000 + MotoPlus program around the simulated task.
 
     Args:
@@ -110,6 +111,8 @@ class RobotEmulator:
     ``serve_forever()`` runs in the calling thread until :meth:`shutdown`; ``start()``
     runs it in a background thread (``with RobotEmulator(...) as emu:`` does both).
     """
+
+    thread_name = "robot-emulator"
 
     def __init__(self, task: Optional[TaskConfig] = None, config: Optional[EmulatorConfig] = None):
         from peg_torchrl.envs.task import load
@@ -134,7 +137,6 @@ class RobotEmulator:
         self._limit_hit = False
         self.estop = False  #: the emulated emergency stop (press_estop / release_estop, SIGUSR1)
         self._stop = threading.Event()
-        self._thread: Optional[threading.Thread] = None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((self.config.host, self.config.port))
@@ -335,30 +337,13 @@ class RobotEmulator:
             self.counts["replies"] += 1
 
     # --- thread helpers -----------------------------------------------------------
-    def start(self) -> RobotEmulator:
-        """Serve in a daemon thread."""
-        self._thread = threading.Thread(target=self.serve_forever, name="robot-emulator", daemon=True)
-        self._thread.start()
-        return self
-
-    def shutdown(self, timeout_s: float = 5.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout_s)
-            self._thread = None
-
-    def __enter__(self) -> RobotEmulator:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.shutdown()
 
 
 # --- peg-robot-emulator ---------------------------------------------------------------
 
 
 @dataclass
-class EmulatorAppConfig:
+class EmulatorAppConfig(EmulatorConfig):
     """``peg-robot-emulator`` (overrides as ``key=value``, Hydra style).
 
     ``host``, ``port`` (0: any free port), ``peer_host``, ``watchdog_periods``,
@@ -368,13 +353,6 @@ class EmulatorAppConfig:
     this long (``null``: until SIGINT/SIGTERM); ``log_level``.
     """
 
-    host: str = "127.0.0.1"
-    port: int = 10040
-    peer_host: Optional[str] = "127.0.0.1"
-    watchdog_periods: int = 3
-    robot_max_force_n: float = 100.0
-    robot_max_torque_nm: float = 5.0
-    session_timeout_s: float = 2.0
     clearance_um: Optional[float] = None
     task: TaskConfig = field(default_factory=TaskConfig)
     duration_s: Optional[float] = None
@@ -413,9 +391,7 @@ def parse_args(argv: list[str]) -> tuple[TaskConfig, EmulatorConfig, EmulatorApp
     task = app.task
     if app.clearance_um is not None:
         task = TaskConfig.from_overrides(base=task, clearance_um=app.clearance_um)
-    emu = EmulatorConfig(host=app.host, port=app.port, peer_host=app.peer_host,
-                         watchdog_periods=app.watchdog_periods, robot_max_force_n=app.robot_max_force_n,
-                         robot_max_torque_nm=app.robot_max_torque_nm, session_timeout_s=app.session_timeout_s)
+    emu = EmulatorConfig(**{f.name: getattr(app, f.name) for f in fields(EmulatorConfig)})
     return task, emu, app
 
 

@@ -23,6 +23,8 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Optional
 
+from peg_torchrl.envs.hardware.serving import Serving
+
 
 @dataclass
 class FaultConfig:
@@ -48,7 +50,7 @@ class FaultConfig:
                 raise ValueError(f"{name}={getattr(self, name)!r} is invalid: expected >= 0 s")
 
 
-class FaultProxy:
+class FaultProxy(Serving):
     """A lossy UDP proxy in front of the controller at ``upstream``.
 
     Args:
@@ -57,6 +59,8 @@ class FaultProxy:
         seed: seeds the fault RNG.
         listen: local address the PC sends to (port 0: a free port).
     """
+
+    thread_name = "fault-proxy"
 
     def __init__(self, upstream: tuple[str, int], to_controller: Optional[FaultConfig] = None,
                  to_pc: Optional[FaultConfig] = None, seed: int = 0,
@@ -79,7 +83,6 @@ class FaultProxy:
         self._queue: list = []  # (due_ns, order, direction, data)
         self._order = itertools.count()
         self._held: dict[str, Optional[tuple]] = {"up": None, "down": None}  # (data, held_at_ns)
-        self._thread: Optional[threading.Thread] = None
 
     @property
     def address(self) -> tuple[str, int]:
@@ -208,20 +211,3 @@ class FaultProxy:
         finally:
             self.front.close()
             self.back.close()
-
-    def start(self) -> FaultProxy:
-        self._thread = threading.Thread(target=self.serve_forever, name="fault-proxy", daemon=True)
-        self._thread.start()
-        return self
-
-    def shutdown(self, timeout_s: float = 5.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout_s)
-            self._thread = None
-
-    def __enter__(self) -> FaultProxy:
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.shutdown()
