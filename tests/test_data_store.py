@@ -369,6 +369,23 @@ def test_ensure_demos_records_when_missing_tops_up_and_never_overwrites(copy, tm
     assert tree_digest(copy) == before
 
 
+def test_ensure_demos_from_two_processes_at_once_records_one_dataset(tmp_path):
+    target = tmp_path / "shared"
+    script = textwrap.dedent(f"""
+        import sys
+        from peg_torchrl.data import ensure_demos, read_demos
+        ensure_demos({str(target)!r}, n_episodes=2, seed=0, progress=False, **{TASK!r})
+        print(read_demos({str(target)!r}).n_episodes)
+    """)
+    procs = [subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err[-2000:] for _, err in outs]
+    assert [out.strip() for out, _ in outs] == ["2", "2"]
+    demos = read_demos(target)
+    assert demos.n_episodes == 2 and [e["attempt"] for e in demos.meta["episodes"]] == [0, 1]
+
+
 def test_fields_cover_torchrl_layout():
     for key in ["pose", "wrench", "action", "episode", "done", "terminated", "truncated",
                 ("next", "pose"), ("next", "reward"), ("next", "done")]:

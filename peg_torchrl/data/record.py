@@ -8,6 +8,7 @@ missing (what training calls first).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -180,18 +181,42 @@ def ensure_demos(path, n_episodes: int = DEFAULT_N_EPISODES, **record_kwargs: An
     """Make sure ``path`` holds at least ``n_episodes`` demonstrations: record the missing
     ones with :func:`record_scripted` when the dataset is missing, empty, or a shorter
     scripted recording (e.g. an interrupted one); an existing dataset is validated, never
-    overwritten. Returns ``path``. ``record_kwargs`` go to :func:`record_scripted`."""
-    store = DemoStore(path)
-    if store.exists():
-        meta = store.read_meta()
-        have = len(meta["episodes"])
-        if have >= n_episodes:
-            if have:
-                store.read(meta)
-            return store.path
-        if meta["source"] != "scripted":
-            raise ValueError(f"{store.path}: holds {have} {meta['source']} episodes, fewer than "
-                             f"n_episodes={n_episodes}; record more with peg-collect demos={meta['source']}")
-        n_episodes -= have
-    record_scripted(path, n_episodes, **record_kwargs)
-    return store.path
+    overwritten. Returns ``path``. ``record_kwargs`` go to :func:`record_scripted`.
+
+    Processes that call this on the same ``path`` at once (the jobs of a parallel sweep)
+    take turns on a lock file beside the dataset: one records, the others then find the
+    finished dataset."""
+    path = Path(path)
+    with _recording_lock(path):
+        store = DemoStore(path)
+        if store.exists():
+            meta = store.read_meta()
+            have = len(meta["episodes"])
+            if have >= n_episodes:
+                if have:
+                    store.read(meta)
+                return store.path
+            if meta["source"] != "scripted":
+                raise ValueError(f"{store.path}: holds {have} {meta['source']} episodes, fewer than "
+                                 f"n_episodes={n_episodes}; record more with peg-collect demos={meta['source']}")
+            n_episodes -= have
+        record_scripted(path, n_episodes, **record_kwargs)
+        return store.path
+
+
+@contextlib.contextmanager
+def _recording_lock(path: Path):
+    """An exclusive advisory lock on ``.<name>.recording.lock`` beside ``path`` (released
+    by the OS if the holder dies; no lock where ``fcntl`` is missing)."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.parent / f".{path.name}.recording.lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
