@@ -128,6 +128,15 @@ def test_demos_of_another_clearance_are_refused(demos, tmp_path):
         train(cfg, tmp_path)
 
 
+def test_demos_of_other_task_settings_warn_with_the_fields(demos, recwarn):
+    cfg = smoke(demos)
+    prepare_demos(cfg, build_env(cfg))
+    assert not [w for w in recwarn if "other task settings" in str(w.message)]
+    cfg = smoke(demos, "env.task.contact.friction=0.1")
+    with pytest.warns(UserWarning, match=r"other task settings.*contact\.friction: 0\.06 -> 0\.1"):
+        prepare_demos(cfg, build_env(cfg))
+
+
 def test_demo_set_without_a_success_is_refused(tmp_path):
     path = tmp_path / "failed"
     record_scripted(path, 1, clearance_um=50.0, task={"geometry": {"hole_depth_mm": 3.0},

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Optional
 
@@ -60,10 +61,33 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
                      only_success=cfg.demos.only_success, max_attempts=cfg.demos.max_attempts,
                      progress=cfg.progress)
     meta = read_demos(path, env=env).meta
+    differ = task_differences(meta.get("task"), task_config(env).to_dict())
+    if differ:
+        warnings.warn(f"{path}: the demonstrations were recorded with other task settings than "
+                      f"this run's env ({'; '.join(differ)}); record them again into another "
+                      "demos.path (or delete the dataset) to train on demonstrations of this task",
+                      stacklevel=2)
     if not any(ep.get("success") for ep in meta["episodes"]):
         raise DemoDataError(path / "meta.json", "episodes", f"none of the {len(meta['episodes'])} "
                             "demonstrations inserts the peg: expected at least one successful episode")
     return load_demos(path, env=env)[:], path
+
+
+def task_differences(recorded: Optional[dict], current: dict, prefix: str = "") -> list[str]:
+    """``"group.field: recorded -> current"`` for every task setting that differs between a
+    dataset's recorded task config and the env's (nothing when none was recorded)."""
+    if recorded is None:
+        return []
+    out = []
+    for key in sorted(set(recorded) | set(current)):
+        a, b = recorded.get(key), current.get(key)
+        name = f"{prefix}{key}"
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += task_differences(a, b, name + ".")
+        elif a != b and not (isinstance(a, (int, float)) and isinstance(b, (int, float))
+                             and abs(a - b) <= 1e-12 * max(abs(a), abs(b))):
+            out.append(f"{name}: {a!r} -> {b!r}")
+    return out
 
 
 def _resolve_resume(cfg: DictConfig, user_overrides: Optional[list[str]]):
