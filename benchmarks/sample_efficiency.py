@@ -49,7 +49,8 @@ def overrides(algo: str, seed: int, args) -> list[str]:
             "env.clearance_um=6.0", "checkpoint.keep=1"]
     if algo != "bc":
         episodes = args.ppo_episodes if algo == "ppo" else args.episodes
-        over += [f"algo.episodes={episodes}", f"eval.every={args.eval_every}"]
+        every = args.ppo_eval_every if algo == "ppo" and args.ppo_eval_every else args.eval_every
+        over += [f"algo.episodes={episodes}", f"eval.every={every}"]
     if algo == "gail_bc":
         over.append(f"algo.bc_warm_start_epochs={args.bc_warm_epochs}")
     return over
@@ -81,10 +82,17 @@ def run(algo: str, seed: int, args) -> dict:
     processes)."""
     from peg_torchrl.trainers import train
 
+    from omegaconf import OmegaConf
+
     saved = OUT / f"{algo}_seed{seed}" / "bench.json"
-    if saved.exists() and not args.rerun:
-        return json.loads(saved.read_text())
     cfg = compose(overrides(algo, seed, args))
+    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    if saved.exists() and not args.rerun:
+        out = json.loads(saved.read_text())
+        if out.get("env") == env_cfg:
+            return out
+        print(f"{algo} seed {seed}: the saved run used other env settings (package defaults changed?): "
+              "running it again", file=sys.stderr)
     curve = [untrained(cfg)] if algo != "bc" else []
     t0 = time.time()
     result = train(cfg, OUT / f"{algo}_seed{seed}")
@@ -100,7 +108,7 @@ def run(algo: str, seed: int, args) -> dict:
     history = json.loads((OUT / f"{algo}_seed{seed}" / "metrics.json").read_text())["history"]
     loop_wall = result["train_wall_s"] + sum(row.get("eval_wall_s", 0.0) for row in history)
     out = {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": loop_wall, "run_wall_s": wall,
-           "overrides": overrides(algo, seed, args)}
+           "overrides": overrides(algo, seed, args), "env": env_cfg}
     tmp = saved.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1))
     tmp.replace(saved)
@@ -174,7 +182,9 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
              "", f"Setup: 6 µm clearance, 8 scripted demos (`{_shown(args.demos)}`), seeds {args.seeds}, "
              f"GAIL {args.episodes} and PPO {args.ppo_episodes} training episodes (gail_bc: GAIL after "
              f"{args.bc_warm_epochs} BC epochs on the demos), evaluation every "
-             f"{args.eval_every} episodes on the same {args.eval_episodes} held-out starts (sampled "
+             f"{args.eval_every} episodes"
+             + (f" (PPO every {args.ppo_eval_every})" if args.ppo_eval_every else "")
+             + f" on the same {args.eval_episodes} held-out starts (sampled "
              "actions; a failure counts its full 30 s). Mean ± 95 % t-interval over seeds "
              "(no interval with one seed).", ""]
     full = len(args.seeds) >= 5 and args.episodes >= 20 and args.eval_every == 1 and args.eval_episodes >= 20
@@ -238,6 +248,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20, help="GAIL training episodes")
     parser.add_argument("--ppo-episodes", type=int, default=100)
     parser.add_argument("--eval-every", type=int, default=1)
+    parser.add_argument("--ppo-eval-every", type=int, default=None,
+                        help="evaluation period of the longer PPO runs (default: --eval-every)")
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--algos", nargs="+", default=["gail", "gail_bc", "bc", "ppo"],
                         help=f"some of {VARIANTS}")
