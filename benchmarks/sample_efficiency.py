@@ -80,9 +80,9 @@ def run(algo: str, seed: int, args) -> dict:
     """One (method, seed) run, or its saved result when ``bench.json`` exists in its run
     dir (so an interrupted benchmark resumes, and disjoint ``--seeds`` can run in parallel
     processes)."""
-    from peg_torchrl.trainers import train
-
     from omegaconf import OmegaConf
+
+    from peg_torchrl.trainers import train
 
     saved = OUT / f"{algo}_seed{seed}" / "bench.json"
     cfg = compose(overrides(algo, seed, args))

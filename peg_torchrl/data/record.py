@@ -198,7 +198,8 @@ def ensure_demos(path, n_episodes: int = DEFAULT_N_EPISODES, **record_kwargs: An
                 return store.path
             if meta["source"] != "scripted":
                 raise ValueError(f"{store.path}: holds {have} {meta['source']} episodes, fewer than "
-                                 f"n_episodes={n_episodes}; record more with peg-collect demos={meta['source']}")
+                                 f"n_episodes={n_episodes}; record more with "
+                                 f"peg-collect demos={meta['source']}")
             n_episodes -= have
         record_scripted(path, n_episodes, **record_kwargs)
         return store.path
