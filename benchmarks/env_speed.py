@@ -3,7 +3,7 @@ env with its transforms (unbatched and batched), and torchrl's ``DMControlWrappe
 comparison. All loops replay the same recorded action sequence of the scripted expert on
 the default 6 µm task, so every loop simulates the same contacts.
 
-    python benchmarks/env_speed.py [--steps 3000] [--batch 1 8 32]
+    python benchmarks/env_speed.py [--steps 3000] [--batch 1 8 32] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -112,24 +112,36 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 32])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=3, help="round-robin repeats of every loop")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     cfg = TaskConfig()
     actions = record_actions(args.seed, args.steps)
-    rows = [(f"raw mj_step x {cfg.n_substeps} substeps", bench_mj_step(actions, args.seed))]
-    dm = bench_dm_control(actions, args.seed)
-    rows.append(("dm_control Environment.step", dm))
     seed = args.seed
-    rows.append(("torchrl DMControlWrapper, no transforms", bench_torchrl(actions, seed, 1, False, True)))
-    rows.append(("torchrl DMControlWrapper + transforms", bench_torchrl(actions, seed, 1, True, True)))
+    loops = [(f"raw mj_step x {cfg.n_substeps} substeps", lambda: bench_mj_step(actions, seed)),
+             ("dm_control Environment.step", lambda: bench_dm_control(actions, seed)),
+             ("torchrl DMControlWrapper, no transforms",
+              lambda: bench_torchrl(actions, seed, 1, False, True)),
+             ("torchrl DMControlWrapper + transforms", lambda: bench_torchrl(actions, seed, 1, True, True))]
     for b in args.batch:
-        rows.append((f"PegInHoleEnv num_envs={b}, no transforms", bench_torchrl(actions, seed, b, False)))
-        rows.append((f"PegInHoleEnv num_envs={b} + transforms", bench_torchrl(actions, seed, b, True)))
+        loops.append((f"PegInHoleEnv num_envs={b}, no transforms",
+                      lambda b=b: bench_torchrl(actions, seed, b, False)))
+        loops.append((f"PegInHoleEnv num_envs={b} + transforms",
+                      lambda b=b: bench_torchrl(actions, seed, b, True)))
+    # Round robin, median per loop: a shared machine's speed drifts over minutes, and the
+    # ratios to the dm_control loop should compare loops run at the same time.
+    rates: dict = {name: [] for name, _ in loops}
+    for _ in range(args.repeats):
+        for name, fn in loops:
+            rates[name].append(fn())
+    rows = [(name, float(np.median(r)), min(r), max(r)) for name, r in rates.items()]
+    dm = rows[1][1]
     print(f"timestep {cfg.contact.timestep_s * 1e3:.3f} ms ({cfg.n_substeps} substeps per 10 ms step), "
-          f"{args.steps} steps of the scripted expert on the 6 um task, one thread")
-    print(f"{'loop':48s} {'steps/s':>9s} {'x real time':>12s} {'vs dm_control':>14s}")
-    for name, rate in rows:
-        print(f"{name:48s} {rate:9.0f} {rate * 0.01:12.1f} {rate / dm:14.2f}")
+          f"{args.steps} steps of the scripted expert on the 6 um task, one thread, "
+          f"median of {args.repeats} round-robin repeats (min-max in brackets)")
+    print(f"{'loop':48s} {'steps/s':>9s} {'[min-max]':>13s} {'x real time':>12s} {'vs dm_control':>14s}")
+    for name, rate, lo, hi in rows:
+        print(f"{name:48s} {rate:9.0f} {f'[{lo:.0f}-{hi:.0f}]':>13s} {rate * 0.01:12.1f} {rate / dm:14.2f}")
     return 0
 
 

@@ -27,8 +27,8 @@ from peg_torchrl.envs.transforms import (
     DEFAULT_EPS,
     DEFAULT_HISTORY,
     DEFAULT_WINDOW,
-    action_history,
-    windowed_layer_norm,
+    action_history_steps,
+    windowed_layer_norm_steps,
 )
 
 #: Raw observation keys of the task (see :class:`~peg_torchrl.envs.task.PegInsertion`).
@@ -180,8 +180,9 @@ def make_transforms(
     """
     transforms = [] if offline else [InitTracker(), StepCounter(), RewardSum()]
     if discrete and history > 0:
-        transforms.append(action_history(history, offline=offline))
-    transforms.append(windowed_layer_norm(obs_keys, "observation", window, eps, offline=offline))
+        transforms += action_history_steps(history, offline=offline)
+    transforms += windowed_layer_norm_steps(obs_keys, "observation", window, eps, offline=offline)
+    # One flat Compose: each nesting level costs ~30 µs per step call.
     return Compose(*transforms)
 
 

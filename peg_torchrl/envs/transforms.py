@@ -110,6 +110,13 @@ def windowed_layer_norm(
     ``raw_window_key`` (default ``out_key + "_raw"``) keeps the unnormalised window.
     ``offline=True`` builds the same chain for a stored trajectory (root and ``"next"``).
     """
+    return Compose(*windowed_layer_norm_steps(in_keys, out_key, window, eps, raw_window_key, offline))
+
+
+def windowed_layer_norm_steps(in_keys=("pose", "wrench"), out_key="observation",
+                              window=DEFAULT_WINDOW, eps=DEFAULT_EPS, raw_window_key=None,
+                              offline=False) -> list[Transform]:
+    """The transforms of :func:`windowed_layer_norm` as a list (to put in a larger Compose)."""
     if window < 2:
         raise ValueError(f"window={window!r} is invalid: expected >= 2 steps (std over 1 step is 0)")
     raw = raw_window_key or f"{out_key}_raw"
@@ -118,12 +125,12 @@ def windowed_layer_norm(
         cats.append(CatTensors(in_keys=[("next", k) for k in in_keys], out_key=("next", raw),
                                del_keys=False))
     raws = _keys(raw, offline)
-    return Compose(
+    return [
         *cats,
         UnsqueezeTransform(-2, in_keys=raws, out_keys=raws),
         CatFrames(N=window, dim=-2, in_keys=raws, out_keys=raws),
         WindowNorm(in_keys=raws, out_keys=_keys(out_key, offline), eps=eps),
-    )
+    ]
 
 
 def action_history(
@@ -134,11 +141,17 @@ def action_history(
 ) -> Compose:
     """The previous ``history`` actions as a ``[history, n]`` stack of one-hots (oldest
     first, most recent last); all zeros before the first action of an episode."""
+    return Compose(*action_history_steps(history, action_key, out_key, offline))
+
+
+def action_history_steps(history=DEFAULT_HISTORY, action_key="action", out_key="action_history",
+                         offline=False) -> list[Transform]:
+    """The transforms of :func:`action_history` as a list (to put in a larger Compose)."""
     if history < 1:
         raise ValueError(f"history={history!r} is invalid: expected >= 1")
     keys = _keys(out_key, offline)
-    return Compose(
+    return [
         PreviousAction(in_keys=[action_key], out_keys=[out_key]),
         UnsqueezeTransform(-2, in_keys=keys, out_keys=keys),
         CatFrames(N=history, dim=-2, in_keys=keys, out_keys=keys),
-    )
+    ]
