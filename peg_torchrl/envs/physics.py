@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from dm_control import mujoco
 from mujoco import mjtWarning
@@ -40,15 +42,18 @@ class PegInHolePhysics(mujoco.Physics):
 
     def peg_rpy_deg(self) -> np.ndarray:
         """Roll, pitch, yaw of the peg relative to the hole (R = Rz·Ry·Rx), degrees."""
-        r = self.data.ptr.site_xmat[self._tip_id]
-        roll = np.arctan2(r[7], r[8])
-        pitch = np.arcsin(np.clip(-r[6], -1.0, 1.0))
-        yaw = np.arctan2(r[3], r[0])
-        return np.degrees(np.array([roll, pitch, yaw]))
+        return np.array(self._rpy_deg())
+
+    def _rpy_deg(self) -> tuple[float, float, float]:
+        r = self.data.ptr.site_xmat[self._tip_id].tolist()  # scalar math: ~5x faster than numpy
+        return (math.degrees(math.atan2(r[7], r[8])),
+                math.degrees(math.asin(min(1.0, max(-1.0, -r[6])))),
+                math.degrees(math.atan2(r[3], r[0])))
 
     def peg_pose(self) -> np.ndarray:
         """[x, y, z (mm), roll, pitch, yaw (deg)] of the tip in the hole frame."""
-        return np.concatenate([self.tip_position_mm(), self.peg_rpy_deg()])
+        x, y, z = self.data.ptr.site_xpos[self._tip_id].tolist()
+        return np.array((1e3 * x, 1e3 * y, 1e3 * z, *self._rpy_deg()))
 
     def insertion_depth_mm(self) -> float:
         """How far the tip is below the hole's top surface, mm (0 while above)."""
@@ -101,4 +106,5 @@ class PegInHolePhysics(mujoco.Physics):
         counts = self.data.ptr.warning.number[_FAILURE_WARNINGS]
         failed = bool((counts > self._warning_count).any())
         self._warning_count[:] = counts
-        return failed or not np.isfinite(self.data.ptr.qpos).all()
+        # One sum is finite iff every entry is (an overflow to inf only errs on the safe side).
+        return failed or not math.isfinite(float(self.data.ptr.qpos.sum()))
