@@ -2,7 +2,7 @@
 process), in real time (100 Hz, the 30 ms watchdog):
 
 1. round trip: HOLD commands (the link alone: no physics on the controller side) and RUN
-   commands (the controller simulates one 10 ms period, 80 substeps, before it replies):
+   commands (the controller simulates one 10 ms period, 40 substeps, before it replies):
    p50/p99/max, and the achieved loop rate and send jitter of the RUN loop;
 2. under 0, 5, 20 and 50 % loss (each packet dropped with that probability, both
    directions, by :class:`~peg_torchrl.envs.hardware.proxy.FaultProxy`): episodes of the
@@ -10,7 +10,9 @@ process), in real time (100 Hz, the 30 ms watchdog):
    and as the controller reports applying it) against the safety limit;
 3. link cut: time from the cut to the PC's safe-stop, over random cut times;
 4. 10^4 random or truncated packets to each end during an episode: no crash, every one
-   dropped and counted.
+   dropped and counted;
+5. after an idle gap (``--idle-gaps``): the first round trip, and the overshoot of a 1 ms
+   sleep (how fast an idle CPU of this machine wakes up).
 
     python benchmarks/link.py                    # all four, about 3 minutes
     python benchmarks/link.py --rtt 500 --episodes 5 --cuts 10 --out link.json
@@ -90,6 +92,33 @@ def round_trip(port: int, n: int) -> dict:
             out[mode.name] = {k: s[k] for k in ("rtt_us_p50", "rtt_us_p99", "rtt_us_max", "loop_rate_hz",
                                                 "lateness_us_p99", "interval_us_std")}
             out[mode.name].update(n=n, wall_s=wall, missed=s["missed"])
+    return out
+
+
+def after_idle(port: int, gaps_s, n: int) -> dict:
+    """Round trip of the first command after the link sat idle for each gap (the emulator
+    blocked in ``select``), and how late a 1 ms ``time.sleep`` wakes on this machine: the
+    signature of a slow wake-up of an idle (virtual) CPU, which no code on either end can
+    fix. A HOLD exchange follows each gap; the watchdog restarts after an idle gap."""
+    out = {}
+    link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True, watchdog_periods=100))
+    with link:
+        link.start()
+        for gap in gaps_s:
+            rtts = []
+            for _ in range(n):
+                time.sleep(gap)
+                t = time.monotonic_ns()
+                link.exchange(Mode.HOLD)
+                rtts.append((time.monotonic_ns() - t) / 1e3)
+            out[f"{gap:g}"] = {"n": n, "rtt_us_p50": float(np.median(rtts)), "rtt_us_max": float(max(rtts))}
+    late = []
+    for _ in range(max(200, n)):
+        t = time.monotonic_ns()
+        time.sleep(0.001)
+        late.append((time.monotonic_ns() - t) / 1e3 - 1000.0)
+    out["sleep_1ms_overshoot_us"] = {"p50": float(np.median(late)), "p99": float(np.percentile(late, 99)),
+                                     "max": float(max(late))}
     return out
 
 
@@ -201,6 +230,9 @@ def main() -> None:
     ap.add_argument("--cuts", type=int, default=20)
     ap.add_argument("--fuzz", type=int, default=10_000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--idle-gaps", type=float, nargs="*", default=[0.05, 0.2, 1.0],
+                    help="idle gaps (s) before the first-command round trips")
+    ap.add_argument("--idle-samples", type=int, default=10, help="round trips per idle gap")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -214,6 +246,15 @@ def main() -> None:
             print(f"round trip {mode:4s} ({r['n']} at 100 Hz): p50 {r['rtt_us_p50']:.0f} us, p99 "
                   f"{r['rtt_us_p99']:.0f} us, max {r['rtt_us_max']:.0f} us; loop {r['loop_rate_hz']:.2f} Hz, "
                   f"send lateness p99 {r['lateness_us_p99']:.0f} us, missed {r['missed']}", flush=True)
+        if args.idle_gaps:
+            results["after_idle"] = idle = after_idle(port, args.idle_gaps, args.idle_samples)
+            for gap, r in idle.items():
+                if gap.startswith("sleep"):
+                    print(f"time.sleep(1 ms) overshoot: p50 {r['p50']:.0f} us, p99 {r['p99']:.0f} us, "
+                          f"max {r['max']:.0f} us", flush=True)
+                else:
+                    print(f"first round trip after {gap} s idle ({r['n']}): p50 {r['rtt_us_p50']:.0f} us, "
+                          f"max {r['rtt_us_max']:.0f} us", flush=True)
         results["loss"] = []
         for loss in args.losses:
             r = episodes_under_loss(port, loss, args.episodes, args.seed)
