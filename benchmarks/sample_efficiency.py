@@ -61,6 +61,7 @@ def untrained(cfg) -> dict:
     the evaluation starts."""
     from peg_torchrl.trainers import build_env, evaluate
     from peg_torchrl.trainers.common import build_networks, seed_everything
+    from peg_torchrl.trainers.run import _evaluation_env
 
     seed_everything(cfg.seed)
     env = build_env(cfg, seed=cfg.eval.seed)
@@ -71,8 +72,10 @@ def untrained(cfg) -> dict:
 
         demos, _ = prepare_demos(cfg, env)
         GAILTrainer(cfg.algo, env, nets, 0.01, cfg.seed, demos).warm_start()
-    summary = evaluate(env, nets["actor"], cfg.eval.episodes, cfg.eval.seed)
-    env.close()
+    eval_env = _evaluation_env(cfg, env)  # the batched env peg-train evaluates on
+    summary = evaluate(eval_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed)
+    for e in {id(env): env, id(eval_env): eval_env}.values():
+        e.close()
     return {"step": 0, "success": summary.success_rate, "time": summary.insertion_time_mean_s}
 
 
@@ -235,7 +238,7 @@ def expert_on_starts(args) -> dict:
     from peg_torchrl.trainers import build_env, evaluate
 
     cfg = compose(["env.clearance_um=6.0", f"eval.episodes={args.eval_episodes}"])
-    env = build_env(cfg, seed=cfg.eval.seed)
+    env = build_env(cfg, seed=cfg.eval.seed, num_envs=min(cfg.eval.batch, cfg.eval.episodes) or None)
     summary = evaluate(env, ScriptedExpert(seed=0).as_module(), cfg.eval.episodes, cfg.eval.seed)
     env.close()
     return {"success": summary.success_rate, "time": summary.insertion_time_mean_s}

@@ -23,6 +23,7 @@ eval:
   episodes: 20      # final evaluation on held-out starts
   every: 0          # also evaluate every this many training episodes (0: only at the end)
   deterministic: false
+  batch: 20         # simulations stepped together in an evaluation (1: one episode at a time)
 checkpoint:
   every: 1          # iterations between checkpoints (0: only the last)
   keep: 3

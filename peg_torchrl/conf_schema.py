@@ -454,12 +454,15 @@ class WandbLoggerConfig:
 class TrainEvalConfig:
     """Evaluation of the policy on held-out starts: ``episodes`` starts seeded
     ``seed + j`` (fixed across runs), every ``every`` training episodes (0: only at the
-    end); ``deterministic`` takes the most likely action instead of sampling."""
+    end); ``deterministic`` takes the most likely action instead of sampling. ``batch``:
+    simulations stepped together (simulated env only; 1 runs one episode at a time): the
+    same starts either way, other action samples, and several times faster."""
 
     episodes: int = 20
     every: int = 0
     deterministic: bool = False
     seed: int = 1_000_000
+    batch: int = 20
 
 
 @dataclass

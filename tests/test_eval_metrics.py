@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from peg_torchrl.envs import make_env
+from peg_torchrl.envs import ScriptedExpert, make_env
 from peg_torchrl.evaluation import (
     EpisodeResult,
     contact_normal_force_n,
@@ -19,6 +19,7 @@ from peg_torchrl.evaluation import (
     wilson_interval,
 )
 from peg_torchrl.evaluation.policies import make_policy
+from peg_torchrl.trainers.common import evaluate
 
 torch.set_num_threads(1)
 
@@ -101,6 +102,43 @@ def test_run_episodes_counts_failures_at_the_limit_and_measures_forces():
     assert len(traced) == 2 and traced[0].trace["pose"].shape == (30, 6)
     assert (traced[0].trace["action"] == 1).all()  # plain push
     assert np.allclose(traced[0].trace["t"][:2], [0.01, 0.02])
+
+
+def test_batched_evaluation_runs_the_starts_of_the_sequential_one():
+    # The deterministic expert on 3 starts of the 50 µm smoke hole: one episode at a time, or
+    # the 3 in one batch of 4 simulations (the 4th is ignored) - the same episodes.
+    task = {"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}}
+    expert = ScriptedExpert(seed=0).as_module()
+    one = evaluate(make_env(seed=0, clearance_um=50.0, task=task), expert, 3, 1000)
+    env = make_env(seed=0, clearance_um=50.0, task=task, num_envs=4)
+    batched = evaluate(env, expert, 3, 1000)
+    assert [e["duration_s"] for e in one.episodes] == [e["duration_s"] for e in batched.episodes]
+    assert len({e["duration_s"] for e in one.episodes}) > 1  # different starts
+    assert one.to_dict() == batched.to_dict()
+
+
+def test_first_per_sim_keeps_first_episodes_in_sim_order_and_stops_stepping_them():
+    # Sim 0's episode is cut at 10 steps (its dm_control step limit); sims 1, 2 run to 0.3 s.
+    env = make_env(seed=0, clearance_um=50.0, num_envs=3, task={"geometry": {"hole_depth_mm": 3.0},
+                                                               "episode": {"time_limit_s": 0.3}})
+    sims = env.base_env.dm_envs
+    sims[0]._step_limit = 10  # dm_control counts steps against this: sim 0 ends after 0.1 s
+    results = run_episodes(env, make_policy("push", env), 2, first_per_sim=True)
+    assert [r.steps for r in results] == [10, 30]  # sims 0 and 1, in that order; sim 2 ignored
+    assert sims[0].physics.data.time < 0.15 and sims[1].physics.data.time >= 0.3 - 1e-9
+    assert sims[2].physics.data.time == 0.0  # not stepped beyond its reset: it was not needed
+    with pytest.raises(ValueError, match="n_episodes=4 is invalid with first_per_sim"):
+        run_episodes(env, make_policy("push", env), 4, first_per_sim=True)
+
+
+def test_seed_simulations_gives_the_unbatched_starts():
+    batched = make_env(seed=0, clearance_um=50.0, num_envs=3, transforms=False)
+    batched.seed_simulations([5, 6, 7])
+    poses = batched.reset()["pose"]
+    for i, seed in enumerate((5, 6, 7)):
+        assert torch.equal(make_env(seed=seed, clearance_um=50.0, transforms=False).reset()["pose"], poses[i])
+    with pytest.raises(ValueError, match="seeds has 2 entries: expected one per simulation"):
+        batched.seed_simulations([1, 2])
 
 
 def test_contact_force_matches_the_constraint_forces():

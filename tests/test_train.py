@@ -100,6 +100,7 @@ def test_typos_unknown_names_and_wrong_types_fail_at_composition(override, error
     ("algo.loss.reward_form=exp", r"algo.loss.reward_form='exp' is invalid"),
     ("algo.episodes=0", r"algo.episodes=0 is invalid"),
     ("algo=bc algo.lr=-1", r"algo.lr=-1.0 is invalid"),
+    ("eval.batch=0", r"eval.batch=0 is invalid: expected >= 1"),
 ])
 def test_bad_values_fail_before_training_naming_the_setting(tmp_path, override, match):
     cfg = compose_train(["experiment=smoke", *QUIET, *override.split()]) if "bc" not in override \

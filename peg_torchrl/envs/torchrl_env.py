@@ -103,6 +103,17 @@ class PegInHoleEnv(EnvBase):
         for env, stream in zip(self.dm_envs, streams):
             env.task._random = np.random.RandomState(np.random.MT19937(stream))
 
+    def seed_simulations(self, seeds: Sequence[int]) -> None:
+        """Seed simulation ``i`` as an unbatched env seeded ``seeds[i]`` is seeded: after
+        the next reset it runs that env's episode (start pose and wiggle torques), so one
+        batch runs the episodes of several seeds at once."""
+        seeds = list(seeds)
+        if len(seeds) != self._n:
+            raise ValueError(f"seeds has {len(seeds)} entries: expected one per simulation ({self._n})")
+        for env, seed in zip(self.dm_envs, seeds):
+            (stream,) = np.random.SeedSequence(seed).spawn(1)
+            env.task._random = np.random.RandomState(np.random.MT19937(stream))
+
     def _write_obs(self, i: int, observation: dict) -> None:
         row = self._obs[i]
         for key, (sl, _) in self._slices.items():
@@ -141,7 +152,13 @@ class PegInHoleEnv(EnvBase):
             actions = action.reshape(self._n, 6).detach().cpu().double().numpy()
         reward = np.zeros((self._n, 1), dtype=np.float32)
         status = np.zeros((self._n, 2), dtype=bool)  # terminated, truncated
+        # TorchRL's partial steps: simulations whose "_step" is False are not stepped (their
+        # observation stays, reward 0, not done).
+        partial = tensordict.get("_step", None)
+        active = None if partial is None else partial.reshape(-1).tolist()
         for i, env in enumerate(self.dm_envs):
+            if active is not None and not active[i]:
+                continue
             ts = env.step(actions[i])
             self._write_obs(i, ts.observation)
             reward[i] = ts.reward

@@ -239,6 +239,7 @@ def run_episodes(
     progress: Optional[Callable[[EpisodeResult], None]] = None,
     time_limit_s: Optional[float] = None,
     traces: int = 0,
+    first_per_sim: bool = False,
 ) -> list[EpisodeResult]:
     """Run ``policy`` until ``n_episodes`` episodes have ended (batched envs run their
     simulations in parallel; episodes are returned in the order they end).
@@ -247,7 +248,11 @@ def run_episodes(
     :func:`~peg_torchrl.envs.make_env`); a failed episode counts ``time_limit_s``.
     ``traces``: keep per-step arrays (:data:`TRACE_KEYS`) in :attr:`EpisodeResult.trace`
     for the first ``traces`` episodes to *start* (simulation 0, 1, ... of a batch first),
-    so the traced episodes are not biased towards the short ones."""
+    so the traced episodes are not biased towards the short ones.
+
+    ``first_per_sim``: keep only the first episode of simulations ``0 .. n_episodes - 1``
+    of a batched env (the episodes that start at the reset, on the starts its seeds give),
+    returned in simulation order; the loop ends when the slowest of them ends."""
     if n_episodes < 1:
         raise ValueError(f"n_episodes={n_episodes!r} is invalid: expected >= 1")
     task_dt, task_limit = _task_times(env)
@@ -265,12 +270,22 @@ def run_episodes(
     tracing = [i < traces for i in range(n_sims)]   # does sim i's current episode keep a trace
     started_traces = sum(tracing)
     has_wrench = "wrench" in td.keys()
+    if first_per_sim and n_episodes > n_sims:
+        raise ValueError(f"n_episodes={n_episodes} is invalid with first_per_sim: expected at most the "
+                         f"{n_sims} simulations of the env")
+    first: dict[int, EpisodeResult] = {}   # first_per_sim: sim -> its first episode
+
+    def finished() -> bool:
+        return len(first) >= n_episodes if first_per_sim else len(results) >= n_episodes
 
     def flat(t, key):
         return t[key].reshape(n_sims, -1).numpy()
 
     with torch.no_grad():
-        while len(results) < n_episodes:
+        while not finished():
+            if first_per_sim:  # step only the simulations still in their first episode
+                running = torch.tensor([i < n_episodes and i not in first for i in range(n_sims)])
+                td.set("_step", running.reshape(batch))
             td = policy(td)
             td = env.step(td)
             nxt = td["next"]
@@ -325,11 +340,18 @@ def run_episodes(
                 depth_hist[i], trace_rows[i] = [], []
                 tracing[i] = started_traces < traces   # the episode that starts next on sim i
                 started_traces += tracing[i]
-                if len(results) < n_episodes:
+                if first_per_sim:
+                    if i < n_episodes and i not in first:
+                        first[i] = result
+                        if progress is not None:
+                            progress(result)
+                elif len(results) < n_episodes:
                     results.append(result)
                     if progress is not None:
                         progress(result)
+            if finished():
+                break
             td = step_mdp(td, keep_other=True)
             if done.any():
                 td = env.maybe_reset(td)
-    return results
+    return [first[i] for i in range(n_episodes)] if first_per_sim else results

@@ -47,6 +47,7 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg.n_demos >= 1, "n_demos", cfg.n_demos, ">= 1 demonstration")
     _check(cfg.eval.episodes >= 0, "eval.episodes", cfg.eval.episodes, ">= 0 (0: no evaluation)")
     _check(cfg.eval.every >= 0, "eval.every", cfg.eval.every, ">= 0 episodes (0: only at the end)")
+    _check(cfg.eval.batch >= 1, "eval.batch", cfg.eval.batch, ">= 1 simulations (1: one episode at a time)")
     _check(cfg.checkpoint.every >= 0, "checkpoint.every", cfg.checkpoint.every, ">= 0 iterations")
     _check(cfg.checkpoint.keep >= 1, "checkpoint.keep", cfg.checkpoint.keep, ">= 1 checkpoint")
     lrs = ["lr"] + (["discriminator_lr", "bc_lr"] if algo.name == "gail" else [])
@@ -239,14 +240,28 @@ def episode_stats(rollout: TensorDictBase, control_timestep_s: float) -> list[di
 def evaluate(env: EnvBase, actor: TensorDictModuleBase, n_episodes: int, seed: int,
              deterministic: bool = False,
              progress: Optional[Callable[[EpisodeResult], None]] = None) -> Summary:
-    """``n_episodes`` episodes of ``actor`` on fixed starts: episode ``j`` runs on an env
-    seeded ``seed + j`` and samples actions from a torch generator seeded ``seed + j``
-    (forked, so the caller's RNG stream is untouched): the same starts for every policy
-    and every run. ``deterministic`` takes the most likely action instead."""
+    """``n_episodes`` episodes of ``actor`` on fixed starts: episode ``j`` runs on the start
+    and wiggle torques of an env seeded ``seed + j``, the same for every policy and run.
+
+    On an unbatched env the episodes run one after the other, each sampling its actions
+    from a torch generator seeded ``seed + j``; a batched simulated env (``num_envs`` > 1)
+    runs them ``num_envs`` at a time (each simulation seeded as that unbatched env, the
+    batch sampling from a generator seeded ``seed`` + its first ``j``): same starts, other
+    action samples, several times faster. The caller's RNG stream is untouched (forked).
+    ``deterministic`` takes the most likely action instead."""
     dt = task_config(env).episode.control_timestep_s
     kind = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    base = getattr(env, "base_env", env)
+    n_sims = int(np.prod(env.batch_size)) if len(env.batch_size) else 1
     results = []
     with torch.random.fork_rng(devices=[]), set_exploration_type(kind):
+        if n_sims > 1 and hasattr(base, "seed_simulations"):
+            for first in range(0, n_episodes, n_sims):
+                k = min(n_sims, n_episodes - first)
+                base.seed_simulations([seed + first + i for i in range(n_sims)])
+                torch.manual_seed(seed + first)
+                results += run_episodes(env, actor, k, dt, progress, first_per_sim=True)
+            return summarize(results)
         for j in range(n_episodes):
             env.set_seed(seed + j)
             torch.manual_seed(seed + j)

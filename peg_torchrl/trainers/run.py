@@ -137,6 +137,7 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
     if n_train is not None:
         train_env = build_env(cfg, seed=cfg.seed, num_envs=n_train, parallel=algo_cfg.parallel)
     nets = build_networks(cfg, eval_env)
+    batch_env = _evaluation_env(cfg, eval_env)
     algo = _make_algorithm(cfg, train_env, nets, dt, demos)
 
     history: list[dict] = []
@@ -177,7 +178,7 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
         row["wall_s"] = (history[-1]["wall_s"] if history else 0.0) + time.time() - t0
         if algo.name != "bc" and cfg.eval.every and cfg.eval.episodes and step % cfg.eval.every == 0:
             t_eval = time.time()
-            summary = evaluate(eval_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed,
+            summary = evaluate(batch_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed,
                                cfg.eval.deterministic)
             row.update(eval_success_rate=summary.success_rate,
                        eval_insertion_time_mean_s=summary.insertion_time_mean_s,
@@ -206,7 +207,7 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
               "train_wall_s": history[-1]["wall_s"] if history else 0.0}
     line = f"{algo.name}: trained {history[-1]['step'] if history else 0} {unit}s"
     if cfg.eval.episodes:
-        summary = evaluate(eval_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed, cfg.eval.deterministic)
+        summary = evaluate(batch_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed, cfg.eval.deterministic)
         result["eval"] = summary.to_dict()
         line += f"; {cfg.eval.episodes} held-out episodes: {summary.line()}"
     obs_spec, action_spec = unbatched_specs(eval_env)
@@ -225,10 +226,19 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
     os.replace(tmp, run_dir / "metrics.json")
     print(line)
     print(f"run dir {run_dir}: policy.pt, metrics.json, checkpoints/")
-    for env in (eval_env, train_env):
+    for env in (eval_env, batch_env, train_env):
         if env is not None and not env.is_closed:
             env.close()
     return result
+
+
+def _evaluation_env(cfg: DictConfig, eval_env):
+    """The env the held-out evaluations run on: ``eval_env`` itself, or for the simulated
+    task with ``eval.batch`` > 1 one env stepping up to ``eval.batch`` simulations at once."""
+    n = min(cfg.eval.batch, cfg.eval.episodes)
+    if n <= 1 or not hasattr(getattr(eval_env, "base_env", eval_env), "seed_simulations"):
+        return eval_env
+    return build_env(cfg, seed=cfg.eval.seed, num_envs=n)
 
 
 def _make_algorithm(cfg, train_env, nets, dt, demos):
