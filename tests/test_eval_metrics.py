@@ -19,6 +19,7 @@ from peg_torchrl.evaluation import (
     wilson_interval,
 )
 from peg_torchrl.evaluation.policies import make_policy
+from peg_torchrl.evaluation.run import evaluate_policy
 from peg_torchrl.trainers.common import evaluate
 
 torch.set_num_threads(1)
@@ -129,6 +130,20 @@ def test_first_per_sim_keeps_first_episodes_in_sim_order_and_stops_stepping_them
     assert sims[2].physics.data.time == 0.0  # not stepped beyond its reset: it was not needed
     with pytest.raises(ValueError, match="n_episodes=4 is invalid with first_per_sim"):
         run_episodes(env, make_policy("push", env), 4, first_per_sim=True)
+
+
+def test_peg_eval_episodes_do_not_depend_on_num_envs():
+    # Episode j runs on the start of seed + j whatever the batch: the scripted expert (its
+    # own seeded wiggle) gives the same episodes, in start order, traces on the first two.
+    task = {"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}}
+    runs = []
+    for num_envs in (None, 2):
+        env = make_env(seed=0, clearance_um=50.0, task=task, num_envs=num_envs)
+        _, episodes = evaluate_policy(env, make_policy("scripted", env), 3, seed=7, traces=2)
+        runs.append(episodes)
+    assert [e.duration_s for e in runs[0]] == [e.duration_s for e in runs[1]]
+    assert [e.trace is not None for e in runs[1]] == [True, True, False]
+    assert np.array_equal(runs[0][1].trace["pose"], runs[1][1].trace["pose"])
 
 
 def test_seed_simulations_gives_the_unbatched_starts():
