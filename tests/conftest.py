@@ -15,15 +15,20 @@ def retry_on_load(attempts: int = 3):
         @functools.wraps(test)
         def wrapper(*args, **kwargs):
             from peg_torchrl.envs.hardware.link import LinkLost
+            from peg_torchrl.envs.hardware.machine import cpu_steal_s
 
             for attempt in range(1, attempts + 1):
+                steal = cpu_steal_s()
                 try:
                     return test(*args, **kwargs)
                 except (AssertionError, LinkLost) as exc:
                     if attempt == attempts:
                         raise
+                    after = cpu_steal_s()
+                    stolen = "" if steal is None or after is None else \
+                        f"; CPU steal time during the attempt {(after - steal) * 1e3:.0f} ms"
                     warnings.warn(f"{test.__name__}: attempt {attempt} of {attempts} failed "
-                                  f"({type(exc).__name__}: {exc}); rerunning", stacklevel=2)
+                                  f"({type(exc).__name__}: {exc}{stolen}); rerunning", stacklevel=2)
 
         return wrapper
 

@@ -3,6 +3,7 @@ sequence rules, spoofed sender, fuzzed replies, watchdog, unreachable controller
 
 import random
 import socket
+import sys
 import threading
 import time
 
@@ -177,6 +178,39 @@ def test_watchdog_sends_safe_stop_and_raises_link_lost():
         time.sleep(0.05)
         stops = [c for _, c in ctl.commands if c.mode == Mode.SAFE_STOP]
         assert len(stops) == 3 and link.stats.safe_stops == 1
+
+
+@pytest.mark.parametrize("stolen_s", [0.0, 0.12])
+def test_link_lost_names_cpu_steal_time_of_the_machine(monkeypatch, stolen_s):
+    # A host that deschedules this (virtual) machine stalls loop and emulator alike: the
+    # LinkLost message says so when the steal time grew around the loss, and only then.
+    from peg_torchrl.envs.hardware import link as link_module
+
+    steal = [100.0]
+    monkeypatch.setattr(link_module, "cpu_steal_s", lambda: steal[0])
+    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, lockstep()) as link:
+        link.start()
+        for _ in range(3):
+            link.exchange(Mode.RUN)
+        ctl.silent.set()
+        steal[0] += stolen_s
+        with pytest.raises(LinkLost) as err:
+            for _ in range(100):
+                link.exchange(Mode.RUN)
+    if stolen_s:
+        assert "descheduled by its host for 120 ms (CPU steal time" in str(err.value)
+    else:
+        assert "steal" not in str(err.value)
+
+
+def test_cpu_steal_time_reads_on_linux():
+    from peg_torchrl.envs.hardware.machine import cpu_steal_s
+
+    value = cpu_steal_s()
+    if sys.platform.startswith("linux"):
+        assert isinstance(value, float) and value >= 0.0
+    else:
+        assert value is None
 
 
 def test_unreachable_controller_is_a_clear_error_in_bounded_time():

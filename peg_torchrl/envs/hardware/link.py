@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 from peg_torchrl.envs.hardware.config import LinkConfig, check_host, check_port
+from peg_torchrl.envs.hardware.machine import cpu_steal_s
 from peg_torchrl.envs.hardware.protocol import (
     MAX_SEQ,
     ZERO6,
@@ -45,6 +46,8 @@ from peg_torchrl.envs.hardware.protocol import (
 )
 
 log = logging.getLogger("peg_torchrl.hardware.link")
+#: Accepted replies between two samples of the CPU steal time (a ~27 µs file read).
+STEAL_SAMPLE_EVERY = 10
 
 
 class LinkError(RuntimeError):
@@ -151,6 +154,7 @@ class ControllerLink:
         self._next_tick_ns: Optional[int] = None
         self._last_send_ns: Optional[int] = None
         self._stop_seqs: set[int] = set()
+        self._steal_mark: tuple[int, Optional[float]] = (time.monotonic_ns(), cpu_steal_s())
 
     # --- socket --------------------------------------------------------------------
     def open(self) -> ControllerLink:
@@ -301,6 +305,8 @@ class ControllerLink:
                 self.stats.rtt_ns.append(now - t_sent)
                 self._last_good_ns = now
                 self.last_state = st
+                if self.stats.accepted % STEAL_SAMPLE_EVERY == 1:
+                    self._steal_mark = (now, cpu_steal_s())
                 return st
             self.stats.missed += 1
             if now >= watchdog_ns:
@@ -312,7 +318,20 @@ class ControllerLink:
                     f"link to the controller {self.host}:{self.port} lost: no valid reply for "
                     f"{silent:.1f} ms (watchdog {self.config.watchdog_periods} periods of "
                     f"{self.period_s * 1e3:g} ms); safe-stop sent. Link counters: "
-                    f"{ {k: v for k, v in self.summary_counters().items() if v} }")
+                    f"{ {k: v for k, v in self.summary_counters().items() if v} }" + self._steal_note(now))
+
+    def _steal_note(self, now_ns: int) -> str:
+        """A sentence on the CPU steal time since the last sample (a few replies before the
+        loss), when there was any: the machine, not the link, then stalled."""
+        t_mark, steal_mark = self._steal_mark
+        steal_now = cpu_steal_s()
+        if steal_mark is None or steal_now is None or steal_now - steal_mark < 0.005:
+            return ""
+        stolen_ms = (steal_now - steal_mark) * 1e3
+        return (f". This machine's CPUs were descheduled by its host for {stolen_ms:.0f} "
+                f"ms (CPU steal time, all CPUs) in the last {(now_ns - t_mark) / 1e6:.0f} ms: on a virtual "
+                "machine nothing runs then, neither this loop nor a local emulator; drive a robot from a "
+                "machine without steal time")
 
     def summary_counters(self) -> dict:
         s = self.stats
