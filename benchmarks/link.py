@@ -11,8 +11,10 @@ process), in real time (100 Hz, the 30 ms watchdog):
 3. link cut: time from the cut to the PC's safe-stop, over random cut times;
 4. 10^4 random or truncated packets to each end during an episode: no crash, every one
    dropped and counted;
-5. after an idle gap (``--idle-gaps``): the first round trip, and the overshoot of a 1 ms
-   sleep (how fast an idle CPU of this machine wakes up).
+5. after an idle gap (``--idle-gaps``): the first round trip; and ``--stall-probe`` seconds
+   of 1 ms sleeps: how late this machine wakes a sleeping process, its stalls over 10 ms
+   and how many of them the host caused (CPU steal time while they lasted), plus the
+   steal time over the whole benchmark.
 
     python benchmarks/link.py                    # all four, about 3 minutes
     python benchmarks/link.py --rtt 500 --episodes 5 --cuts 10 --out link.json
@@ -42,6 +44,7 @@ import torch
 from peg_torchrl.envs import ScriptedExpert
 from peg_torchrl.envs.hardware import FaultConfig, FaultProxy, LinkLost, make_hardware_env
 from peg_torchrl.envs.hardware.link import ControllerLink, LinkConfig
+from peg_torchrl.envs.hardware.machine import cpu_steal_s
 from peg_torchrl.envs.hardware.protocol import Mode
 
 TASK_ARGS = ["clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5"]
@@ -95,7 +98,7 @@ def round_trip(port: int, n: int) -> dict:
     return out
 
 
-def after_idle(port: int, gaps_s, n: int) -> dict:
+def after_idle(port: int, gaps_s, n: int, stall_s: float) -> dict:
     """Round trip of the first command after the link sat idle for each gap (the emulator
     blocked in ``select``), and how late a 1 ms ``time.sleep`` wakes on this machine: the
     signature of a slow wake-up of an idle (virtual) CPU, which no code on either end can
@@ -112,14 +115,29 @@ def after_idle(port: int, gaps_s, n: int) -> dict:
                 link.exchange(Mode.HOLD)
                 rtts.append((time.monotonic_ns() - t) / 1e3)
             out[f"{gap:g}"] = {"n": n, "rtt_us_p50": float(np.median(rtts)), "rtt_us_max": float(max(rtts))}
-    late = []
-    for _ in range(max(200, n)):
+    out["sleep_1ms_overshoot_us"] = stall_probe(stall_s)
+    return out
+
+
+def stall_probe(duration_s: float) -> dict:
+    """1 ms sleeps for ``duration_s``: the overshoot distribution, and the stalls (overshoot
+    > 10 ms) with the CPU steal time counted while each lasted (the host descheduling this
+    virtual machine, when that is the cause)."""
+    late, stalls = [], []
+    end = time.monotonic() + duration_s
+    while time.monotonic() < end:
+        before = cpu_steal_s()
         t = time.monotonic_ns()
         time.sleep(0.001)
-        late.append((time.monotonic_ns() - t) / 1e3 - 1000.0)
-    out["sleep_1ms_overshoot_us"] = {"p50": float(np.median(late)), "p99": float(np.percentile(late, 99)),
-                                     "max": float(max(late))}
-    return out
+        over = (time.monotonic_ns() - t) / 1e3 - 1000.0
+        late.append(over)
+        if over > 10_000:
+            after = cpu_steal_s()
+            stalls.append((over / 1e3, None if before is None else (after - before) * 1e3))
+    return {"n": len(late), "p50": float(np.median(late)), "p99": float(np.percentile(late, 99)),
+            "max": float(max(late)), "stalls_over_10ms": len(stalls),
+            "stalls_with_steal": sum(1 for _, st in stalls if st),
+            "worst_stalls_ms_and_steal_ms": sorted(stalls, reverse=True)[:5]}
 
 
 def episodes_under_loss(port: int, loss: float, n_episodes: int, seed: int) -> dict:
@@ -233,12 +251,14 @@ def main() -> None:
     ap.add_argument("--idle-gaps", type=float, nargs="*", default=[0.05, 0.2, 1.0],
                     help="idle gaps (s) before the first-command round trips")
     ap.add_argument("--idle-samples", type=int, default=10, help="round trips per idle gap")
+    ap.add_argument("--stall-probe", type=float, default=20.0, help="seconds of 1 ms sleeps (stall probe)")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args()
     torch.set_num_threads(1)
     # every clamp and stop is counted in the figures below; keep the console to the figures
     logging.getLogger("peg_torchrl.hardware").setLevel(logging.CRITICAL)
     results = {"load_average": os.getloadavg(), "cpus": os.cpu_count()}
+    steal0, t0 = cpu_steal_s(), time.monotonic()
     proc, port = start_emulator()
     try:
         results["round_trip"] = rtt = round_trip(port, args.rtt)
@@ -247,11 +267,16 @@ def main() -> None:
                   f"{r['rtt_us_p99']:.0f} us, max {r['rtt_us_max']:.0f} us; loop {r['loop_rate_hz']:.2f} Hz, "
                   f"send lateness p99 {r['lateness_us_p99']:.0f} us, missed {r['missed']}", flush=True)
         if args.idle_gaps:
-            results["after_idle"] = idle = after_idle(port, args.idle_gaps, args.idle_samples)
+            idle = after_idle(port, args.idle_gaps, args.idle_samples, args.stall_probe)
+            results["after_idle"] = idle
             for gap, r in idle.items():
                 if gap.startswith("sleep"):
-                    print(f"time.sleep(1 ms) overshoot: p50 {r['p50']:.0f} us, p99 {r['p99']:.0f} us, "
-                          f"max {r['max']:.0f} us", flush=True)
+                    worst = [(round(a, 1), None if b is None else round(b))
+                             for a, b in r["worst_stalls_ms_and_steal_ms"]]
+                    print(f"time.sleep(1 ms) overshoot ({r['n']} in {args.stall_probe:g} s): p50 "
+                          f"{r['p50']:.0f} us, p99 {r['p99']:.0f} us, max {r['max']:.0f} us; "
+                          f"{r['stalls_over_10ms']} stalls > 10 ms, {r['stalls_with_steal']} of them with "
+                          f"CPU steal time; worst (ms, steal ms): {worst}", flush=True)
                 else:
                     print(f"first round trip after {gap} s idle ({r['n']}): p50 {r['rtt_us_p50']:.0f} us, "
                           f"max {r['rtt_us_max']:.0f} us", flush=True)
@@ -276,6 +301,13 @@ def main() -> None:
     print(f"fuzz: {f['sent_to_pc']} packets to the PC ({f['pc_dropped_malformed']} dropped as malformed), "
           f"{f['sent_to_controller']} to the emulator ({bad} dropped as malformed/foreign); "
           f"emulator exit code {e['returncode']}", flush=True)
+    steal1 = cpu_steal_s()
+    if steal0 is not None and steal1 is not None:
+        wall = time.monotonic() - t0
+        results["cpu_steal_s"] = steal1 - steal0
+        share = (steal1 - steal0) / (wall * os.cpu_count()) * 100
+        print(f"CPU steal time during the benchmark: {steal1 - steal0:.1f} s over {wall:.0f} s x "
+              f"{os.cpu_count()} CPUs ({share:.1f} %)", flush=True)
     if args.out:
         args.out.write_text(json.dumps(results, indent=2))
         print(f"saved {args.out}")
