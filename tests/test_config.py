@@ -14,7 +14,7 @@ from peg_torchrl.envs.config import TaskConfig
         ({"hole_depth_mm": 0.0}, "geometry.hole_depth_mm"),
         ({"hole_depth_mm": -20.0}, "geometry.hole_depth_mm"),
         ({"hole_shape": "hexagon"}, "geometry.hole_shape"),
-        ({"timeconst_s": 0.0004}, "contact.timeconst_s"),  # < 2 x 0.25 ms
+        ({"timeconst_s": 0.0002}, "contact.timeconst_s"),  # < 2 x 0.125 ms
         ({"tilt_range_deg": 90.0}, "start.tilt_range_deg"),
         ({"tilt_range_deg": -1.0}, "start.tilt_range_deg"),
         ({"timestep_s": 0.0003}, "contact.timestep_s"),  # does not divide 10 ms
@@ -57,7 +57,7 @@ def test_timeconst_defaults_to_twice_the_timestep():
     cfg = TaskConfig.from_overrides(timestep_s=0.0005, timeconst_s=None)
     assert cfg.contact.effective_timeconst_s == pytest.approx(0.001)
     assert cfg.n_substeps == 20
-    assert TaskConfig().contact.effective_timeconst_s == pytest.approx(0.001)
+    assert TaskConfig().contact.effective_timeconst_s == pytest.approx(0.0005)
 
 
 def test_start_presets():

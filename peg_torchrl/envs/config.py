@@ -88,13 +88,13 @@ class ContactConfig:
     ``timeconst_s`` is the contact's solref time constant, kept fixed when the timestep
     changes (so halving ``timestep_s`` tests the integration, not a stiffer contact);
     ``None`` means twice the timestep (the stiffest MuJoCo allows with refsafe on).
-    The default timestep (0.25 ms) is a quarter of the default time constant (1 ms): at
-    half the time constant plain-push jams are partly a discretisation artefact (success
-    moves by tens of points when dt is halved, ``docs/fidelity.md``).
+    The default timestep (0.125 ms) is a quarter of the default time constant: at half
+    the time constant (0.25 ms) plain-push jams are partly a discretisation artefact
+    (success moves by tens of points when dt is halved, ``docs/fidelity.md``).
     """
 
-    timestep_s: float = 0.00025
-    timeconst_s: Optional[float] = 0.001
+    timestep_s: float = 0.000125
+    timeconst_s: Optional[float] = 0.0005
     dampratio: float = 1.0
     solimp: list = field(default_factory=lambda: [0.999, 0.9999, 1e-6, 0.5, 2.0])
     friction: float = 0.06
