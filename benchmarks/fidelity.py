@@ -115,14 +115,15 @@ def summarize(rows: list[dict]) -> dict:
 
 
 def grid_jobs(n_default: int, n_other: int, default_tilt: float,
-              clearances=CLEARANCES_UM, tilts=TILTS_DEG) -> list[Job]:
-    base = TaskConfig()
+              clearances=CLEARANCES_UM, tilts=TILTS_DEG, sets=None) -> list[Job]:
+    sets = dict(sets or {})
+    base = TaskConfig.from_overrides(**sets)
     dt = base.contact.timestep_s
     jobs = []
     for c, tilt, step in itertools.product(clearances, tilts, (dt, dt / 2)):
         n = n_default if (c == 6.0 and math.isclose(tilt, default_tilt)) else n_other
         cell = ("grid", c, tilt, step)
-        overrides = tuple(sorted(dict(clearance_um=c, tilt_range_deg=tilt, timestep_s=step).items()))
+        overrides = tuple(sorted(dict(sets, clearance_um=c, tilt_range_deg=tilt, timestep_s=step).items()))
         for seed, policy in itertools.product(range(n), ("push", "expert")):
             jobs.append(Job(cell, overrides, seed, policy))
     return jobs
@@ -136,12 +137,12 @@ SENSITIVITY = {
 }
 
 
-def sensitivity_jobs(n: int, keys=tuple(SENSITIVITY)) -> list[Job]:
+def sensitivity_jobs(n: int, keys=tuple(SENSITIVITY), sets=None) -> list[Job]:
     jobs = []
     for key in keys:
         for value in SENSITIVITY[key]:
             cell = ("sensitivity", key, value)
-            overrides = ((key, value),)
+            overrides = tuple(sorted(dict(sets or {}, **{key: value}).items()))
             for seed, policy in itertools.product(range(n), ("push", "expert")):
                 jobs.append(Job(cell, overrides, seed, policy))
     return jobs
@@ -182,19 +183,35 @@ def main(argv=None) -> int:
     parser.add_argument("--no-run", action="store_true",
                         help="simulate nothing: print the tables from the episodes in --rows "
                              "(cells report how many starts they have)")
+    parser.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE",
+                        help="task settings other than the package defaults for every cell "
+                             "(TaskConfig field names: --set timestep_s=0.00025 timeconst_s=0.001)")
     args = parser.parse_args(argv)
     if args.no_run and not args.rows:
         parser.error("--no-run needs --rows")
+    sets = {}
+    for item in args.set:
+        name, sep, value = item.partition("=")
+        if not sep:
+            parser.error(f"--set {item!r} is invalid: expected FIELD=VALUE")
+        try:
+            sets[name] = json.loads(value)
+        except json.JSONDecodeError:
+            sets[name] = value
+    try:
+        base = TaskConfig.from_overrides(**sets)
+    except (TypeError, ValueError) as e:
+        parser.error(f"--set: {e}")
 
-    default_tilt = TaskConfig().start.tilt_range_deg
+    default_tilt = base.start.tilt_range_deg
     n_default, n_other, n_sens = (10, 4, 6) if args.quick else (100, 30, 30)
     if args.starts is not None:
         n_default = n_other = n_sens = args.starts
     jobs = []
     if args.only in (None, "grid"):
-        jobs += grid_jobs(n_default, n_other, default_tilt, args.clearances, args.tilts)
+        jobs += grid_jobs(n_default, n_other, default_tilt, args.clearances, args.tilts, sets)
     if args.only in (None, "sensitivity"):
-        jobs += sensitivity_jobs(n_sens, args.sensitivity_keys)
+        jobs += sensitivity_jobs(n_sens, args.sensitivity_keys, sets)
     done = {}
     if args.rows and os.path.exists(args.rows):
         with open(args.rows) as f:
@@ -234,8 +251,8 @@ def main(argv=None) -> int:
         stats.setdefault(job.cell, {}).setdefault(job.policy, []).append(row)
     stats = {cell: {p: summarize(r) for p, r in by.items()} for cell, by in stats.items()}
 
-    base = TaskConfig()
-    print(f"\nFidelity of the simulated task (defaults: friction {base.contact.friction}, "
+    print(f"\nFidelity of the simulated task ({'settings ' + ' '.join(args.set) + ' on the ' if sets else ''}"
+          f"defaults: friction {base.contact.friction}, "
           f"k_rot {base.controller.rotational_stiffness_nm_per_rad} N*m/rad, wiggle std "
           f"{base.actions.wiggle_torque_std_nm} N*m, timeconst {base.contact.timeconst_s} s, "
           f"x/y +-{base.start.xy_range_mm} mm, limit {base.episode.time_limit_s} s)")
