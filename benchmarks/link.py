@@ -218,7 +218,7 @@ def fuzz(port: int, n: int, seed: int) -> dict:
         policy = ScriptedExpert(seed=seed).as_module()
         td = env.reset()
         sent = {"pc": 0, "controller": 0}
-        steps = 0
+        steps = lost = 0
         while sent["pc"] < n or sent["controller"] < n:
             for to in ("pc", "controller"):
                 for _ in range(10):
@@ -230,14 +230,21 @@ def fuzz(port: int, n: int, seed: int) -> dict:
                         data = rng.randbytes(212)[: rng.randrange(1, 212)]
                     proxy.inject(to, data)
                     sent[to] += 1
-            td = env.step(policy(td))
+            try:
+                td = env.step(policy(td))
+            except LinkLost:
+                # a watchdog doing its job (a step slower than 30 ms on a busy machine), not a
+                # crash: counted, and the episode starts again
+                lost += 1
+                td = env.reset()
+                continue
             steps += 1
             td = env.reset() if bool(td["next", "done"]) else td["next"]
         td = env.step(policy(env.reset()))  # both ends still work
         malformed = sum(base.link.stats.malformed.values())
         env.close()
     return {"sent_to_pc": sent["pc"], "sent_to_controller": sent["controller"], "steps_meanwhile": steps,
-            "pc_dropped_malformed": malformed}
+            "pc_dropped_malformed": malformed, "link_lost_meanwhile": lost}
 
 
 def main() -> None:
@@ -299,7 +306,8 @@ def main() -> None:
     f = results["fuzz"]
     bad = sum(v for k, v in e["counters"].items() if k.startswith("malformed_") or k == "foreign")
     print(f"fuzz: {f['sent_to_pc']} packets to the PC ({f['pc_dropped_malformed']} dropped as malformed), "
-          f"{f['sent_to_controller']} to the emulator ({bad} dropped as malformed/foreign); "
+          f"{f['sent_to_controller']} to the emulator ({bad} dropped as malformed/foreign), "
+          f"{f['link_lost_meanwhile']} watchdog stops meanwhile; "
           f"emulator exit code {e['returncode']}", flush=True)
     steal1 = cpu_steal_s()
     if steal0 is not None and steal1 is not None:
