@@ -287,6 +287,7 @@ def main() -> None:
     expert = expert_on_starts(args)
     table = aggregate(runs)
     docs = Path(args.docs)
+    docs.mkdir(parents=True, exist_ok=True)
     plot(table, docs / "results.png")
     write_markdown(table, runs, args, expert, docs / "results.md")
     print((docs / "results.md").read_text())
