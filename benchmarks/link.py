@@ -75,9 +75,9 @@ def stop_emulator(proc: subprocess.Popen) -> dict:
     return {"returncode": proc.returncode, "counters": counters, "max_abs_applied": applied}
 
 
-def round_trip(port: int, n: int) -> dict:
+def round_trip(port: int, n: int, spin_s: float = LinkConfig.reply_spin_s) -> dict:
     out = {}
-    link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True))
+    link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True, reply_spin_s=spin_s))
     with link:
         link.start()
         link.exchange(Mode.RESET, start_pose=(0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
@@ -257,6 +257,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--idle-gaps", type=float, nargs="*", default=[0.05, 0.2, 1.0],
                     help="idle gaps (s) before the first-command round trips")
+    ap.add_argument("--reply-spin", type=float, default=LinkConfig.reply_spin_s,
+                    help="link.reply_spin_s of the round-trip measurement (0: sleep in select)")
     ap.add_argument("--idle-samples", type=int, default=10, help="round trips per idle gap")
     ap.add_argument("--stall-probe", type=float, default=20.0, help="seconds of 1 ms sleeps (stall probe)")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
@@ -268,7 +270,7 @@ def main() -> None:
     steal0, t0 = cpu_steal_s(), time.monotonic()
     proc, port = start_emulator()
     try:
-        results["round_trip"] = rtt = round_trip(port, args.rtt)
+        results["round_trip"] = rtt = round_trip(port, args.rtt, args.reply_spin)
         for mode, r in rtt.items():
             print(f"round trip {mode:4s} ({r['n']} at 100 Hz): p50 {r['rtt_us_p50']:.0f} us, p99 "
                   f"{r['rtt_us_p99']:.0f} us, max {r['rtt_us_max']:.0f} us; loop {r['loop_rate_hz']:.2f} Hz, "

@@ -267,3 +267,15 @@ def test_bad_addresses_are_refused():
         ControllerLink("robot.local", 10040)
     with pytest.raises(ValueError, match="port=0 is invalid"):
         ControllerLink("127.0.0.1", 0)
+
+
+def test_reply_polling_setting_is_validated_and_lock_step_does_not_poll(monkeypatch):
+    with pytest.raises(ValueError, match=r"link.reply_spin_s=-0.001 is invalid: expected >= 0 s"):
+        LinkConfig(reply_spin_s=-0.001)
+    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, lockstep()) as link:
+        link.start()
+        drains = []
+        drain = link._drain
+        monkeypatch.setattr(link, "_drain", lambda seq: drains.append(seq) or drain(seq))
+        link.exchange(Mode.HOLD)
+        assert len(drains) <= 3  # lock-step waits in select: a read or two, no polling loop

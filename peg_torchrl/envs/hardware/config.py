@@ -47,6 +47,11 @@ class LinkConfig:
     100 Hz). ``connect_timeout_s``: how long opening the link may wait for the controller;
     ``reset_timeout_s``: how long a move to the start pose may take.
     ``bind_host``/``bind_port``: local address of the PC's socket (port 0: any free port).
+    ``reply_spin_s`` (real time only): poll the socket for the reply this long before
+    sleeping in ``select`` — a sleeping process wakes up late, most of all on a virtual
+    machine (loopback p99 round trip 0.87 ms polling vs 1.02–1.21 ms sleeping, measured
+    side by side in ``docs/hardware.md``); it costs CPU up to the round trip each period.
+    0 always sleeps.
     """
 
     bind_host: str = "127.0.0.1"
@@ -58,6 +63,7 @@ class LinkConfig:
     reset_timeout_s: float = 10.0
     stop_repeats: int = 3
     rtt_window: int = 100_000
+    reply_spin_s: float = 0.002
 
     def __post_init__(self) -> None:
         check_host("link.bind_host", self.bind_host)
@@ -71,6 +77,7 @@ class LinkConfig:
         _check(isinstance(self.stop_repeats, int) and self.stop_repeats >= 1, "link.stop_repeats",
                self.stop_repeats, "an integer >= 1 (copies of a safe-stop packet)")
         _check(self.rtt_window >= 1, "link.rtt_window", self.rtt_window, ">= 1 round-trip samples")
+        _check(self.reply_spin_s >= 0, "link.reply_spin_s", self.reply_spin_s, ">= 0 s (0: no polling)")
 
 
 @dataclass

@@ -140,6 +140,7 @@ class ControllerLink:
         self.config = config or LinkConfig()
         self.reply_timeout_s = self.config.reply_timeout_s or self.period_s
         self.watchdog_s = self.config.watchdog_periods * self.period_s
+        self._spin_ns = int(self.config.reply_spin_s * 1e9)
         self.stats = LinkStats()
         self.stats.rtt_ns = collections.deque(maxlen=self.config.rtt_window)
         self.stats.lateness_ns = collections.deque(maxlen=self.config.rtt_window)
@@ -250,6 +251,14 @@ class ControllerLink:
                 # keep reading: duplicates already queued are counted now, not in the next step
 
     def _wait_reply(self, seq: int, deadline_ns: int) -> Optional[State]:
+        if self.config.realtime and self._spin_ns:
+            # poll first: the reply usually comes within a millisecond, and waking from
+            # select costs a scheduler round trip (long on a virtual machine)
+            end = min(deadline_ns, time.monotonic_ns() + self._spin_ns)
+            while time.monotonic_ns() < end:
+                st = self._drain(seq)
+                if st is not None:
+                    return st
         while True:
             st = self._drain(seq)
             if st is not None:
