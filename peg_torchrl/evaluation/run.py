@@ -10,11 +10,10 @@ import os
 from pathlib import Path
 from typing import Any, Optional
 
-import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from peg_torchrl.evaluation.metrics import Summary, run_episodes, summarize
+from peg_torchrl.evaluation.metrics import evaluate_policy
 from peg_torchrl.evaluation.policies import (
     POLICY_ENV_KEYS,
     LoadedPolicy,
@@ -48,35 +47,6 @@ def _write_text(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
-
-
-def evaluate_policy(env, policy, n_episodes: int, seed: int = 0, traces: int = 0,
-                    progress=None) -> tuple[Summary, list]:
-    """``n_episodes`` episodes of ``policy``: episode ``j`` on the start (and wiggle stream)
-    of an env seeded ``seed + j``, so every policy, and every ``num_envs``, sees the same
-    starts. A batched simulated env runs ``num_envs`` of them at once, each simulation's
-    first episode only (no bias towards short episodes). Actions are sampled from torch's
-    generator seeded ``seed`` (forked: the caller's stream is untouched). Returns
-    ``(summary, episodes)`` in start order; the first ``traces`` episodes carry traces."""
-    base = getattr(env, "base_env", env)
-    n_sims = int(np.prod(env.batch_size)) if len(env.batch_size) else 1
-    results = []
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        if n_sims > 1 and hasattr(base, "seed_simulations"):
-            for first in range(0, n_episodes, n_sims):
-                k = min(n_sims, n_episodes - first)
-                base.seed_simulations([seed + first + i for i in range(n_sims)])
-                results += run_episodes(env, policy, k, progress=progress, first_per_sim=True,
-                                        traces=min(k, max(0, traces - first)))
-        else:
-            if n_sims > 1:
-                raise ValueError(f"env has {n_sims} simulations but no seed_simulations(): evaluate "
-                                 "on an unbatched env or the simulated task's env")
-            for j in range(n_episodes):
-                env.set_seed(seed + j)
-                results += run_episodes(env, policy, 1, progress=progress, traces=int(j < traces))
-    return summarize(results), results
 
 
 def _validate(cfg: DictConfig) -> str:

@@ -14,7 +14,8 @@ from tensordict import TensorDictBase, lazy_stack
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, set_exploration_type
 
-from peg_torchrl.evaluation import EpisodeResult, Summary, run_episodes, summarize
+from peg_torchrl.evaluation import EpisodeResult, Summary
+from peg_torchrl.evaluation.metrics import evaluate_policy
 
 ALGOS = ("gail", "bc", "ppo")
 LOGGERS = ("csv", "tensorboard", "wandb")
@@ -240,30 +241,12 @@ def episode_stats(rollout: TensorDictBase, control_timestep_s: float) -> list[di
 def evaluate(env: EnvBase, actor: TensorDictModuleBase, n_episodes: int, seed: int,
              deterministic: bool = False,
              progress: Optional[Callable[[EpisodeResult], None]] = None) -> Summary:
-    """``n_episodes`` episodes of ``actor`` on fixed starts: episode ``j`` runs on the start
-    and wiggle torques of an env seeded ``seed + j``, the same for every policy and run.
-
-    On an unbatched env the episodes run one after the other, each sampling its actions
-    from a torch generator seeded ``seed + j``; a batched simulated env (``num_envs`` > 1)
-    runs them ``num_envs`` at a time (each simulation seeded as that unbatched env, the
-    batch sampling from a generator seeded ``seed`` + its first ``j``): same starts, other
-    action samples, several times faster. The caller's RNG stream is untouched (forked).
-    ``deterministic`` takes the most likely action instead."""
-    dt = task_config(env).episode.control_timestep_s
+    """``n_episodes`` episodes of ``actor`` on fixed starts, as ``peg-eval`` runs them
+    (:func:`~peg_torchrl.evaluation.metrics.evaluate_policy`): episode ``j`` on the start
+    and wiggle torques of an env seeded ``seed + j``, the same for every policy and run, a
+    batched simulated env running ``num_envs`` of them at once; actions sampled from a
+    generator seeded ``seed`` (forked: the caller's RNG stream is untouched), or the most
+    likely action with ``deterministic``."""
     kind = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
-    base = getattr(env, "base_env", env)
-    n_sims = int(np.prod(env.batch_size)) if len(env.batch_size) else 1
-    results = []
-    with torch.random.fork_rng(devices=[]), set_exploration_type(kind):
-        if n_sims > 1 and hasattr(base, "seed_simulations"):
-            for first in range(0, n_episodes, n_sims):
-                k = min(n_sims, n_episodes - first)
-                base.seed_simulations([seed + first + i for i in range(n_sims)])
-                torch.manual_seed(seed + first)
-                results += run_episodes(env, actor, k, dt, progress, first_per_sim=True)
-            return summarize(results)
-        for j in range(n_episodes):
-            env.set_seed(seed + j)
-            torch.manual_seed(seed + j)
-            results += run_episodes(env, actor, 1, dt, progress)
-    return summarize(results)
+    with set_exploration_type(kind):
+        return evaluate_policy(env, actor, n_episodes, seed, progress=progress)[0]
