@@ -115,7 +115,7 @@ def summarize(rows: list[dict]) -> dict:
 
 
 def grid_jobs(n_default: int, n_other: int, default_tilt: float,
-              clearances=CLEARANCES_UM, tilts=TILTS_DEG, sets=None) -> list[Job]:
+              clearances=CLEARANCES_UM, tilts=TILTS_DEG, sets=None, seeds=None) -> list[Job]:
     sets = dict(sets or {})
     base = TaskConfig.from_overrides(**sets)
     dt = base.contact.timestep_s
@@ -124,7 +124,7 @@ def grid_jobs(n_default: int, n_other: int, default_tilt: float,
         n = n_default if (c == 6.0 and math.isclose(tilt, default_tilt)) else n_other
         cell = ("grid", c, tilt, step)
         overrides = tuple(sorted(dict(sets, clearance_um=c, tilt_range_deg=tilt, timestep_s=step).items()))
-        for seed, policy in itertools.product(range(n), ("push", "expert")):
+        for seed, policy in itertools.product(seeds or range(n), ("push", "expert")):
             jobs.append(Job(cell, overrides, seed, policy))
     return jobs
 
@@ -170,6 +170,8 @@ def main(argv=None) -> int:
     parser.add_argument("--only", choices=("grid", "sensitivity"), default=None)
     parser.add_argument("--workers", type=int, default=os.cpu_count())
     parser.add_argument("--starts", type=int, default=None, help="starts in every cell (overrides)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="grid: run these start seeds in every cell instead of 0 .. n-1")
     parser.add_argument("--json", default=None, help="also write all rows and stats here")
     parser.add_argument("--clearances", type=float, nargs="+", default=CLEARANCES_UM,
                         help="grid clearances, um (a subset of the full grid)")
@@ -209,7 +211,7 @@ def main(argv=None) -> int:
         n_default = n_other = n_sens = args.starts
     jobs = []
     if args.only in (None, "grid"):
-        jobs += grid_jobs(n_default, n_other, default_tilt, args.clearances, args.tilts, sets)
+        jobs += grid_jobs(n_default, n_other, default_tilt, args.clearances, args.tilts, sets, args.seeds)
     if args.only in (None, "sensitivity"):
         jobs += sensitivity_jobs(n_sens, args.sensitivity_keys, sets)
     done = {}

@@ -49,8 +49,8 @@ class LinkConfig:
     ``bind_host``/``bind_port``: local address of the PC's socket (port 0: any free port).
     ``reply_spin_s`` (real time only): poll the socket for the reply this long before
     sleeping in ``select`` — a sleeping process wakes up late, most of all on a virtual
-    machine (loopback p99 round trip 0.87 ms polling vs 1.02–1.21 ms sleeping, measured
-    side by side in ``docs/hardware.md``); it costs CPU up to the round trip each period.
+    machine (loopback p99 round trip 0.76–0.82 ms polling vs 1.00–1.08 ms sleeping, side
+    by side in ``docs/hardware.md``); it costs CPU up to the round trip each period.
     0 always sleeps.
     """
 
