@@ -87,20 +87,21 @@ def run(algo: str, seed: int, args) -> dict:
 
     from peg_torchrl.trainers import train
 
-    saved = OUT / f"{algo}_seed{seed}" / "bench.json"
+    run_dir = args.out / f"{algo}_seed{seed}"
+    saved = run_dir / "bench.json"
     cfg = compose(overrides(algo, seed, args))
     env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
     if saved.exists() and not args.rerun:
         out = json.loads(saved.read_text())
-        if out.get("env") == env_cfg:
+        if out.get("env") == env_cfg and out.get("overrides") == overrides(algo, seed, args):
             return out
-        print(f"{algo} seed {seed}: the saved run used other env settings (package defaults changed?): "
-              "running it again", file=sys.stderr)
+        print(f"{algo} seed {seed}: the saved run in {run_dir} used other settings (other episodes or "
+              "evaluation period, or changed package defaults): running it again", file=sys.stderr)
     curve = [untrained(cfg)] if algo != "bc" else []
     t0 = time.time()
-    result = train(cfg, OUT / f"{algo}_seed{seed}")
+    result = train(cfg, run_dir)
     wall = time.time() - t0
-    for row in json.loads((OUT / f"{algo}_seed{seed}" / "metrics.json").read_text())["history"]:
+    for row in json.loads((run_dir / "metrics.json").read_text())["history"]:
         if "eval_success_rate" in row:
             curve.append({"step": row["step"], "success": row["eval_success_rate"],
                           "time": row["eval_insertion_time_mean_s"]})
@@ -108,7 +109,7 @@ def run(algo: str, seed: int, args) -> dict:
              "time": result["eval"]["insertion_time_mean_s"]}
     if algo == "bc" or curve[-1]["step"] != final["step"]:
         curve.append(final)
-    history = json.loads((OUT / f"{algo}_seed{seed}" / "metrics.json").read_text())["history"]
+    history = json.loads((run_dir / "metrics.json").read_text())["history"]
     loop_wall = result["train_wall_s"] + sum(row.get("eval_wall_s", 0.0) for row in history)
     out = {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": loop_wall, "run_wall_s": wall,
            "overrides": overrides(algo, seed, args), "env": env_cfg}
@@ -208,7 +209,7 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
               "| algo | training episode | success of that episode (share of seeds) | insertion time (s) | "
               "5-episode moving average (s) |", "| --- | --- | --- | --- | --- |"]
     for algo in table:
-        curves = [training_curve(r["algo"], r["seed"]) for r in runs if r["algo"] == algo]
+        curves = [training_curve(r["algo"], r["seed"], args.out) for r in runs if r["algo"] == algo]
         if not curves or not curves[0]:
             continue
         for i in range(min(len(c) for c in curves)):
@@ -226,9 +227,9 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
     out.write_text("\n".join(lines) + "\n")
 
 
-def training_curve(algo: str, seed: int) -> list[dict]:
+def training_curve(algo: str, seed: int, out_dir: Path = OUT) -> list[dict]:
     """Per training episode: success, insertion time and its 5-episode moving average."""
-    path = OUT / f"{algo}_seed{seed}" / "metrics.jsonl"
+    path = out_dir / f"{algo}_seed{seed}" / "metrics.jsonl"
     rows = [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
     return [r for r in rows if "insertion_time_ma5_s" in r]
 
@@ -260,7 +261,11 @@ def main() -> None:
                         help="BC epochs before the first episode in gail_bc")
     parser.add_argument("--rerun", action="store_true", help="ignore saved per-run results")
     parser.add_argument("--demos", default=str(ROOT / "data" / "demos" / "scripted"))
-    parser.add_argument("--docs", default=str(ROOT / "docs"))
+    parser.add_argument("--docs", default=str(ROOT / "docs"),
+                        help="where results.md and results.png are written")
+    parser.add_argument("--out", default=str(OUT),
+                        help="directory of the per-run results (<algo>_seed<k>/), reused when their "
+                             "settings match")
     parser.add_argument("--from-runs", action="store_true",
                         help="only re-render docs/results.md from the saved per-run results")
     args = parser.parse_args()
@@ -268,12 +273,13 @@ def main() -> None:
     from peg_torchrl.conf_schema import register
 
     register()
-    OUT.mkdir(parents=True, exist_ok=True)
+    args.out = Path(args.out)
+    args.out.mkdir(parents=True, exist_ok=True)
     runs = []
     for seed in args.seeds:
         for algo in args.algos:
             if args.from_runs:
-                saved = OUT / f"{algo}_seed{seed}" / "bench.json"
+                saved = args.out / f"{algo}_seed{seed}" / "bench.json"
                 if not saved.exists():
                     print(f"{algo} seed {seed}: no saved result ({saved}), left out", flush=True)
                     continue
@@ -282,7 +288,7 @@ def main() -> None:
                 r = run(algo, seed, args)
             runs.append(r)
             print(json.dumps({k: r[k] for k in ("algo", "seed", "train_wall_s")}), flush=True)
-    (OUT / "runs.json").write_text(json.dumps(runs, indent=1))
+    (args.out / "runs.json").write_text(json.dumps(runs, indent=1))
     args.seeds = sorted({r["seed"] for r in runs})
     expert = expert_on_starts(args)
     table = aggregate(runs)
