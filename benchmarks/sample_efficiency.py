@@ -91,12 +91,14 @@ def run(algo: str, seed: int, args) -> dict:
     saved = run_dir / "bench.json"
     cfg = compose(overrides(algo, seed, args))
     env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
     if saved.exists() and not args.rerun:
         out = json.loads(saved.read_text())
-        if out.get("env") == env_cfg and out.get("overrides") == overrides(algo, seed, args):
+        if (out.get("env"), out.get("algo_config"), out.get("overrides")) == (
+                env_cfg, algo_cfg, overrides(algo, seed, args)):
             return out
-        print(f"{algo} seed {seed}: the saved run in {run_dir} used other settings (other episodes or "
-              "evaluation period, or changed package defaults): running it again", file=sys.stderr)
+        print(f"{algo} seed {seed}: the saved run in {run_dir} used other settings (other episodes, "
+              "evaluation period or algorithm defaults): running it again", file=sys.stderr)
     curve = [untrained(cfg)] if algo != "bc" else []
     t0 = time.time()
     result = train(cfg, run_dir)
@@ -112,7 +114,7 @@ def run(algo: str, seed: int, args) -> dict:
     history = json.loads((run_dir / "metrics.json").read_text())["history"]
     loop_wall = result["train_wall_s"] + sum(row.get("eval_wall_s", 0.0) for row in history)
     out = {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": loop_wall, "run_wall_s": wall,
-           "overrides": overrides(algo, seed, args), "env": env_cfg}
+           "overrides": overrides(algo, seed, args), "env": env_cfg, "algo_config": algo_cfg}
     tmp = saved.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1))
     tmp.replace(saved)

@@ -181,7 +181,11 @@ class GAILLossConfig:
     _target_: str = "peg_torchrl.objectives.GAIL"
     _partial_: bool = True
     gamma: float = 0.99
-    lmbda: float = 0.95
+    #: GAE lambda. 0.5, not PPO's usual 0.95: the discriminator reward is dense and differs
+    #: between actions by a few nats, and at 100 Hz a 0.95 lambda sums the reward noise of
+    #: ~20 later sampled actions into each advantage, which buries that difference
+    #: (docs/results.md, "GAE lambda").
+    lmbda: float = 0.5
     clip_epsilon: float = 0.2
     entropy_coeff: float = 0.01
     critic_coeff: float = 1.0

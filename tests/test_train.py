@@ -245,6 +245,22 @@ def test_discriminator_reward_replaces_the_task_reward_in_the_ppo_batch(demos):
     assert "advantage" in batch.keys() and "value_target" in batch.keys()
 
 
+def test_gail_advantage_uses_the_configured_gae_lambda(demos):
+    # lambda = 0: the advantage is the one-step TD error of the discriminator reward
+    trainer, nets = _gail_trainer(demos, "algo.discriminator_iters=1", "algo.ppo_epochs=1",
+                                  "algo.loss.lmbda=0", "env.task.episode.time_limit_s=0.5")
+    seen = []
+    update = trainer.ppo_update
+    trainer.ppo_update = lambda batch: (seen.append(batch.clone()), update(batch))[1]
+    trainer.iteration(0)
+    (batch,) = seen
+    value, nxt = batch["state_value"], batch["next", "state_value"]  # the critic before the update
+    gamma = trainer.cfg.loss.gamma
+    td_error = batch["next", "reward"] + gamma * (~batch["next", "terminated"]) * nxt - value
+    assert torch.allclose(batch["advantage"], td_error, atol=1e-5)
+    assert compose_train([]).algo.loss.lmbda == 0.5  # the default (docs/training.md)
+
+
 @pytest.mark.parametrize("option, check", [
     ("algo.loss.gradient_penalty=10", lambda m, t: m["gradient_penalty"] > 0),
     ("algo.loss.reward_form=gail", lambda m, t: m["generator_reward"] > 0),

@@ -18,6 +18,7 @@ lr: 3.0e-4
 discriminator_lr: 1.0e-3
 loss:
   reward_form: airl           # discriminator logit: no survival bias on a task that ends at success
+  lmbda: 0.5                  # GAE lambda: a dense, action-specific reward (docs/training.md)
   gradient_penalty: 0.0
   absorbing: false
   discriminator_batch_size: 256   # samples per side per discriminator iteration
