@@ -53,6 +53,8 @@ def overrides(algo: str, seed: int, args) -> list[str]:
         over += [f"algo.episodes={episodes}", f"eval.every={every}"]
     if algo == "gail_bc":
         over.append(f"algo.bc_warm_start_epochs={args.bc_warm_epochs}")
+    if algo.startswith("gail"):
+        over += args.gail_set
     return over
 
 
@@ -261,6 +263,8 @@ def main() -> None:
                         help=f"some of {VARIANTS}")
     parser.add_argument("--bc-warm-epochs", type=int, default=50,
                         help="BC epochs before the first episode in gail_bc")
+    parser.add_argument("--gail-set", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="peg-train overrides of the gail and gail_bc runs, e.g. algo.loss.lmbda=0.95")
     parser.add_argument("--rerun", action="store_true", help="ignore saved per-run results")
     parser.add_argument("--demos", default=str(ROOT / "data" / "demos" / "scripted"))
     parser.add_argument("--docs", default=str(ROOT / "docs"),
