@@ -202,7 +202,7 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
                   "experiment is `python benchmarks/sample_efficiency.py --seeds 0 1 2 3 4 --episodes 20 "
                   "--ppo-episodes 100 --eval-every 1 --eval-episodes 20`.", ""]
     lines += [f"Scripted expert on the same starts: success {expert['success'] * 100:.0f} %, mean insertion "
-              f"time {expert['time']:.2f} s.", "",
+              f"time {expert['time']:.2f} s (median {expert['median']:.2f} s).", "",
               "| algo | training episode | seeds | success (%) | mean insertion time (s) |",
               "| --- | --- | --- | --- | --- |"]
     for algo, data in table.items():
@@ -246,7 +246,8 @@ def expert_on_starts(args) -> dict:
     env = build_env(cfg, seed=cfg.eval.seed, num_envs=min(cfg.eval.batch, cfg.eval.episodes) or None)
     summary = evaluate(env, ScriptedExpert(seed=0).as_module(), cfg.eval.episodes, cfg.eval.seed)
     env.close()
-    return {"success": summary.success_rate, "time": summary.insertion_time_mean_s}
+    return {"success": summary.success_rate, "time": summary.insertion_time_mean_s,
+            "median": summary.insertion_time_median_s}
 
 
 def main() -> None:
