@@ -27,7 +27,13 @@ from torchrl.objectives.value import GAE
 from peg_torchrl.envs.actions import ACTION_WIGGLES, PegAction
 from peg_torchrl.evaluation.metrics import JAM_PROGRESS_MM, JAM_WINDOW_S
 from peg_torchrl.trainers.checkpoint import load_checkpoint
-from peg_torchrl.trainers.common import build_env, build_networks, flatten_valid, rollout_episodes
+from peg_torchrl.trainers.common import (
+    build_env,
+    build_networks,
+    flatten_valid,
+    rollout_episodes,
+    task_config,
+)
 
 
 def stuck_mask(depth_mm: np.ndarray, window: int) -> np.ndarray:
@@ -51,6 +57,7 @@ def main() -> None:
     if cfg.algo.name != "gail":
         raise SystemExit(f"{payload['path']}: algo={cfg.algo.name!r}, expected a GAIL run")
     env = build_env(cfg, seed=args.start, num_envs=1)
+    control_timestep_s = task_config(env).episode.control_timestep_s
     nets = build_networks(cfg, env)
     state = payload["state"]["algo"]
     for name in ("actor", "critic", "discriminator"):
@@ -63,7 +70,7 @@ def main() -> None:
     env.close()
     steps = flatten_valid(rollout)
     depth = steps["depth"].reshape(-1).numpy()
-    stuck = stuck_mask(depth, int(round(JAM_WINDOW_S / 0.01)))
+    stuck = stuck_mask(depth, int(round(JAM_WINDOW_S / control_timestep_s)))
     action = steps["action"].argmax(-1).numpy()
     reward = steps["next", "reward"].reshape(-1).numpy()
     success = bool(steps["next", "terminated"][-1])

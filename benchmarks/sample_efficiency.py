@@ -231,7 +231,7 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
     out.write_text("\n".join(lines) + "\n")
 
 
-def training_curve(algo: str, seed: int, out_dir: Path = OUT) -> list[dict]:
+def training_curve(algo: str, seed: int, out_dir: Path) -> list[dict]:
     """Per training episode: success, insertion time and its 5-episode moving average."""
     path = out_dir / f"{algo}_seed{seed}" / "metrics.jsonl"
     rows = [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
