@@ -247,8 +247,8 @@ def test_discriminator_reward_replaces_the_task_reward_in_the_ppo_batch(demos):
 
 def test_gail_advantage_uses_the_configured_gae_lambda(demos):
     # lambda = 0: the advantage is the one-step TD error of the discriminator reward
-    trainer, nets = _gail_trainer(demos, "algo.discriminator_iters=1", "algo.ppo_epochs=1",
-                                  "algo.loss.lmbda=0", "env.task.episode.time_limit_s=0.5")
+    trainer, _ = _gail_trainer(demos, "algo.discriminator_iters=1", "algo.ppo_epochs=1",
+                               "algo.loss.lmbda=0", "env.task.episode.time_limit_s=0.5")
     seen = []
     update = trainer.ppo_update
     trainer.ppo_update = lambda batch: (seen.append(batch.clone()), update(batch))[1]

@@ -29,6 +29,9 @@ class GAIL(nn.Module):
 
     Keyword Args:
         gamma, lmbda: GAE discount and lambda (``gamma`` also discounts the absorbing state).
+            ``peg-train`` uses ``lmbda=0.5`` on the peg task (``algo.loss.lmbda``): the
+            dense discriminator reward separates actions better with a short lambda at
+            100 Hz (docs/results.md).
         clip_epsilon, entropy_coeff, critic_coeff, loss_critic_type, normalize_advantage:
             passed to ``ClipPPOLoss``.
         reward_form: ``"gail"``, ``"log_d"`` or ``"airl"`` (:mod:`peg_torchrl.objectives.reward`).
