@@ -403,7 +403,10 @@ class GAILAlgoConfig:
     episodes_per_iter: int = 1
     parallel: bool = False
     discriminator_iters: int = 100
-    ppo_epochs: int = 10
+    #: 20, not PPO's 10: one episode (~1000-2000 steps) per iteration is all the generator
+    #: gets, and twice the passes over it took held-out success after 10 episodes from 89 %
+    #: to 96 % over 5 seeds (30: 80 % on the one seed tried; docs/results.md, "PPO epochs").
+    ppo_epochs: int = 20
     minibatch_size: int = 256
     lr: float = 3e-4
     discriminator_lr: float = 1e-3

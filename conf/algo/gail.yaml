@@ -2,7 +2,7 @@
 # discriminator K = discriminator_iters times on balanced random batches (paper: 100-500),
 # score the episode with it, GAE, then ppo_epochs generator epochs over minibatches (the
 # paper steps the generator more often than the discriminator; here that is per sample:
-# every policy sample is used ppo_epochs times, the discriminator sees 256 random samples
+# every policy sample is used ppo_epochs (20) times, the discriminator sees 256 random samples
 # per side per iteration). About 20 episodes on the robot.
 #   algo.discriminator_iters=300 algo.loss.reward_form=gail|log_d|airl
 #   algo.loss.gradient_penalty=10 algo.loss.absorbing=true algo.bc_warm_start_epochs=20
@@ -12,7 +12,7 @@ defaults:
 
 episodes: 20
 discriminator_iters: 100
-ppo_epochs: 10
+ppo_epochs: 20                # generator passes per episode (PPO's 10 learned slower: docs/results.md)
 minibatch_size: 256
 lr: 3.0e-4
 discriminator_lr: 1.0e-3
