@@ -4,6 +4,11 @@ comparison. All loops replay the same recorded action sequence of the scripted e
 the default 6 µm task, so every loop simulates the same contacts.
 
     python benchmarks/env_speed.py [--steps 3000] [--batch 1 8 32] [--repeats 3]
+    python benchmarks/env_speed.py --mj-options     # raw mj_step under other MuJoCo options
+
+``--mj-options`` times only the physics, with one MuJoCo option changed per loop: what the
+solver settings could buy towards a faster simulation. Every variant but the default
+simulates different physics, and none of them has been through ``benchmarks/fidelity.py``.
 """
 
 from __future__ import annotations
@@ -45,19 +50,25 @@ def time_loop(fn, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def bench_mj_step(actions, seed) -> float:
-    env = load(seed=seed, time_limit_s=1e6)
+def bench_mj_step(actions, seed, tweak=None, **overrides) -> float:
+    """Raw ``mj_step`` rate; ``tweak(model.opt)`` changes solver options after compiling,
+    ``overrides`` are task settings (e.g. ``timestep_s``)."""
+    env = load(seed=seed, time_limit_s=1e6, **overrides)
     env.reset()
     physics, task = env.physics, env.task
     model, data = physics.model.ptr, physics.data.ptr
+    if tweak is not None:
+        tweak(model.opt)
     n_sub = int(round(0.01 / model.opt.timestep))
-    # Precompute the commanded wrenches: only mj_step (and a reset on success) is timed.
-    wrenches = [task.wrench_mapping(a, task.random) for a in actions]
+    # The wrench is mapped inside the loop, from the task's RNG as dm_control's step does:
+    # precomputed wrenches would consume the RNG ahead of the resets, so the episodes after
+    # the first success would start elsewhere and simulate other contacts than the other
+    # loops. The mapping is a few microseconds of the 10 ms step.
     success_depth = task.config.geometry.hole_depth_mm - task.config.episode.success_tolerance_mm
 
     def run():
-        for w in wrenches:
-            physics.set_wrench_command(w)
+        for a in actions:
+            physics.set_wrench_command(task.wrench_mapping(a, task.random))
             mujoco.mj_step(model, data, n_sub)
             if physics.insertion_depth_mm() >= success_depth:
                 env.reset()
@@ -107,12 +118,42 @@ def bench_torchrl(actions, seed, batch, transforms=True, wrapper=False) -> float
     return time_loop(run, len(one_hots)) * batch
 
 
+def _set(**fields):
+    def tweak(opt):
+        for name, value in fields.items():
+            if name == "disable":
+                opt.disableflags |= value
+            else:
+                setattr(opt, name, value)
+    return tweak
+
+
+def mj_option_loops(actions, seed) -> list:
+    """(name, loop) pairs of raw ``mj_step`` under MuJoCo option variants."""
+    import mujoco
+
+    variants = [
+        ("default (Newton, elliptic, tolerance 1e-8)", None, {}),
+        ("solver CG", _set(solver=mujoco.mjtSolver.mjSOL_CG), {}),
+        ("solver PGS", _set(solver=mujoco.mjtSolver.mjSOL_PGS), {}),
+        ("tolerance 1e-6", _set(tolerance=1e-6), {}),
+        ("no warm start", _set(disable=mujoco.mjtDisableBit.mjDSBL_WARMSTART), {}),
+        ("pyramidal cones", _set(cone=mujoco.mjtCone.mjCONE_PYRAMIDAL), {}),
+        ("sensors off", _set(disable=mujoco.mjtDisableBit.mjDSBL_SENSOR), {}),
+        ("timestep 0.25 ms (40 substeps)", None, {"timestep_s": 0.00025}),
+    ]
+    return [(name, lambda t=tweak, o=over: bench_mj_step(actions, seed, t, **o))
+            for name, tweak, over in variants]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 32])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="round-robin repeats of every loop")
+    parser.add_argument("--mj-options", action="store_true",
+                        help="only raw mj_step, under MuJoCo option variants (ratios to the default)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     cfg = TaskConfig()
@@ -123,7 +164,9 @@ def main(argv=None) -> int:
              ("torchrl DMControlWrapper, no transforms",
               lambda: bench_torchrl(actions, seed, 1, False, True)),
              ("torchrl DMControlWrapper + transforms", lambda: bench_torchrl(actions, seed, 1, True, True))]
-    for b in args.batch:
+    if args.mj_options:
+        loops = mj_option_loops(actions, seed)
+    for b in [] if args.mj_options else args.batch:
         loops.append((f"PegInHoleEnv num_envs={b}, no transforms",
                       lambda b=b: bench_torchrl(actions, seed, b, False)))
         loops.append((f"PegInHoleEnv num_envs={b} + transforms",
@@ -135,11 +178,12 @@ def main(argv=None) -> int:
         for name, fn in loops:
             rates[name].append(fn())
     rows = [(name, float(np.median(r)), min(r), max(r)) for name, r in rates.items()]
-    dm = rows[1][1]
+    dm = rows[0 if args.mj_options else 1][1]
     print(f"timestep {cfg.contact.timestep_s * 1e3:.3f} ms ({cfg.n_substeps} substeps per 10 ms step), "
           f"{args.steps} steps of the scripted expert on the 6 um task, one thread, "
           f"median of {args.repeats} round-robin repeats (min-max in brackets)")
-    print(f"{'loop':48s} {'steps/s':>9s} {'[min-max]':>13s} {'x real time':>12s} {'vs dm_control':>14s}")
+    ref = "vs default" if args.mj_options else "vs dm_control"
+    print(f"{'loop':48s} {'steps/s':>9s} {'[min-max]':>13s} {'x real time':>12s} {ref:>14s}")
     for name, rate, lo, hi in rows:
         print(f"{name:48s} {rate:9.0f} {f'[{lo:.0f}-{hi:.0f}]':>13s} {rate * 0.01:12.1f} {rate / dm:14.2f}")
     return 0
