@@ -146,6 +146,21 @@ def mj_option_loops(actions, seed) -> list:
             for name, tweak, over in variants]
 
 
+def env_loops(actions, seed, n_substeps: int, batches) -> list:
+    """(name, loop) pairs: raw physics, the dm_control env, torchrl's wrapper, our env."""
+    loops = [(f"raw mj_step x {n_substeps} substeps", lambda: bench_mj_step(actions, seed)),
+             ("dm_control Environment.step", lambda: bench_dm_control(actions, seed)),
+             ("torchrl DMControlWrapper, no transforms",
+              lambda: bench_torchrl(actions, seed, 1, False, True)),
+             ("torchrl DMControlWrapper + transforms", lambda: bench_torchrl(actions, seed, 1, True, True))]
+    for b in batches:
+        loops.append((f"PegInHoleEnv num_envs={b}, no transforms",
+                      lambda b=b: bench_torchrl(actions, seed, b, False)))
+        loops.append((f"PegInHoleEnv num_envs={b} + transforms",
+                      lambda b=b: bench_torchrl(actions, seed, b, True)))
+    return loops
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=3000)
@@ -159,18 +174,10 @@ def main(argv=None) -> int:
     cfg = TaskConfig()
     actions = record_actions(args.seed, args.steps)
     seed = args.seed
-    loops = [(f"raw mj_step x {cfg.n_substeps} substeps", lambda: bench_mj_step(actions, seed)),
-             ("dm_control Environment.step", lambda: bench_dm_control(actions, seed)),
-             ("torchrl DMControlWrapper, no transforms",
-              lambda: bench_torchrl(actions, seed, 1, False, True)),
-             ("torchrl DMControlWrapper + transforms", lambda: bench_torchrl(actions, seed, 1, True, True))]
     if args.mj_options:
         loops = mj_option_loops(actions, seed)
-    for b in [] if args.mj_options else args.batch:
-        loops.append((f"PegInHoleEnv num_envs={b}, no transforms",
-                      lambda b=b: bench_torchrl(actions, seed, b, False)))
-        loops.append((f"PegInHoleEnv num_envs={b} + transforms",
-                      lambda b=b: bench_torchrl(actions, seed, b, True)))
+    else:
+        loops = env_loops(actions, seed, cfg.n_substeps, args.batch)
     # Round robin, median per loop: a shared machine's speed drifts over minutes, and the
     # ratios to the dm_control loop should compare loops run at the same time.
     rates: dict = {name: [] for name, _ in loops}

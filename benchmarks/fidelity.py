@@ -108,7 +108,7 @@ def summarize(rows: list[dict]) -> dict:
         "time_median_s": float(np.median(times)),
         "time_p90_s": float(np.percentile(times, 90)),
         "penetration_max_um": max(r["penetration_um"] for r in rows),
-        "penetration_over_1um": sum(r["penetration_um"] > PENETRATION_TARGET_UM for r in rows),
+        "penetration_over_target": sum(r["penetration_um"] > PENETRATION_TARGET_UM for r in rows),
         "physics_errors": sum(r["physics_error"] for r in rows),
         "jam_depth_mm": (float(np.min([r["jam_depth_mm"] for r in jams])),
                          float(np.max([r["jam_depth_mm"] for r in jams]))) if jams else None,
@@ -284,12 +284,12 @@ def main(argv=None) -> int:
                      if p in grid[a] and p in grid[b] else "     -" for p in ("push", "expert")]
                 print(f"{c:6.0f} um {tilt:4.1f}: {d[0]} / {d[1]}")
         over = {cell: s for cell, s in grid.items()
-                if any(v.get("penetration_over_1um", 0) for v in s.values())}
+                if any(v.get("penetration_over_target", 0) for v in s.values())}
         if over:
             print(f"\nepisodes over {PENETRATION_TARGET_UM:g} um penetration: push / expert")
             for cell in sorted(over):
                 _, c, tilt, step = cell
-                n = [f"{over[cell][p]['penetration_over_1um']}/{over[cell][p]['n']}"
+                n = [f"{over[cell][p]['penetration_over_target']}/{over[cell][p]['n']}"
                      if p in over[cell] else "-" for p in ("push", "expert")]
                 print(f"{c:6.0f} um {tilt:4.1f}  {step * 1e3:5.3f}: {n[0]} / {n[1]}")
     sens = {k: v for k, v in stats.items() if k[0] == "sensitivity"}

@@ -33,17 +33,17 @@ def run_times(run_dir: Path) -> tuple[list[float], dict]:
     return [e["duration_s"] for e in episodes], metrics["config"]
 
 
-def expert_times(config: dict, n: int) -> list[float]:
-    """``ScriptedExpert`` on the ``n`` starts a run with ``config`` is evaluated on."""
+def expert_on_starts(cfg, n: int):
+    """``ScriptedExpert`` on the ``n`` held-out starts of a ``peg-train`` config ``cfg``
+    (its env and ``eval.seed``, as its evaluations run them): the summary and the episodes."""
     from peg_torchrl.envs import ScriptedExpert
     from peg_torchrl.evaluation.metrics import evaluate_policy
     from peg_torchrl.trainers import build_env
 
-    cfg = OmegaConf.create(config)
-    env = build_env(cfg, seed=cfg.eval.seed, num_envs=min(cfg.eval.batch, n))
-    _, episodes = evaluate_policy(env, ScriptedExpert(seed=0).as_module(), n, cfg.eval.seed)[:2]
+    env = build_env(cfg, seed=cfg.eval.seed, num_envs=min(cfg.eval.batch, n) or None)
+    summary, episodes = evaluate_policy(env, ScriptedExpert(seed=0).as_module(), n, cfg.eval.seed)[:2]
     env.close()
-    return [e.duration_s for e in episodes]
+    return summary, episodes
 
 
 def main() -> None:
@@ -59,7 +59,8 @@ def main() -> None:
     n = times.shape[1]
     if any(len(t) != n for t, _ in loaded):
         raise SystemExit("the runs were evaluated on different numbers of starts")
-    expert = np.array(expert_times(loaded[0][1], n))
+    _, episodes = expert_on_starts(OmegaConf.create(loaded[0][1]), n)
+    expert = np.array([e.duration_s for e in episodes])
     mean = times.mean(0)
     print("start | " + " | ".join(r.name for r in args.runs) + " | mean | expert | mean - expert (s)")
     for j in range(n):

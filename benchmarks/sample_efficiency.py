@@ -239,13 +239,10 @@ def training_curve(algo: str, seed: int, out_dir: Path) -> list[dict]:
 
 
 def expert_on_starts(args) -> dict:
-    from peg_torchrl.envs import ScriptedExpert
-    from peg_torchrl.trainers import build_env, evaluate
+    from per_start import expert_on_starts as run_expert
 
     cfg = compose(["env.clearance_um=6.0", f"eval.episodes={args.eval_episodes}"])
-    env = build_env(cfg, seed=cfg.eval.seed, num_envs=min(cfg.eval.batch, cfg.eval.episodes) or None)
-    summary = evaluate(env, ScriptedExpert(seed=0).as_module(), cfg.eval.episodes, cfg.eval.seed)
-    env.close()
+    summary, _ = run_expert(cfg, cfg.eval.episodes)
     return {"success": summary.success_rate, "time": summary.insertion_time_mean_s,
             "median": summary.insertion_time_median_s}
 
