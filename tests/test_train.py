@@ -293,6 +293,28 @@ def test_parallel_envs_roll_out_in_worker_processes(demos):
         trainer.env.close()
 
 
+def test_rollout_keeps_each_simulations_first_episode_and_stops_stepping_it():
+    from peg_torchrl.envs import ScriptedExpert, make_env
+    from peg_torchrl.trainers import rollout_episodes
+
+    # 50 µm, a 3 mm hole, 2.5 s: the expert inserts in ~1.2 s, at lengths that differ by start
+    env = make_env(num_envs=3, clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5)
+    out = rollout_episodes(env, ScriptedExpert().as_module(), seed=4)
+    mask, done = out["collector", "mask"], out["next", "done"].squeeze(-1)
+    lengths = mask.sum(-1)
+    assert out.batch_size[1] == int(lengths.max())  # ends with the slowest simulation
+    assert len(set(lengths.tolist())) > 1, lengths  # episodes of different lengths
+    for b in range(3):
+        n = int(lengths[b])
+        assert mask[b, :n].all() and not mask[b, n:].any()
+        assert done[b, n - 1] and not done[b, : n - 1].any()
+        assert out["next", "step_count"][b, n - 1].item() == n
+        # a finished simulation is not stepped on: its physics clock stopped at its end
+        sim = env.base_env.dm_envs[b]
+        assert sim.physics.data.time == pytest.approx(n * 0.01)
+    assert bool(out["next", "terminated"][mask].sum() == 3)  # all three inserted
+
+
 # --- checkpoints ----------------------------------------------------------------------------------
 
 

@@ -10,7 +10,7 @@ from typing import Any, Optional
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDictBase, lazy_stack
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, set_exploration_type
 
@@ -184,37 +184,29 @@ def unbatched_specs(env: EnvBase):
 
 
 def rollout_episodes(env: EnvBase, policy: TensorDictModuleBase, seed: int,
-                     keys: Optional[list] = None) -> TensorDictBase:
+                     keys: Optional[list] = None, max_steps: int = 10**7) -> TensorDictBase:
     """One whole episode per simulation of ``env`` (reseeded with ``seed`` first), sampled
     from ``policy``: a tensordict ``[B, T]`` (``T`` the longest episode) with a ``("collector",
     "mask")`` entry that is true on the steps of each simulation's first episode.
 
-    ``keys``: entries to keep (root and ``"next"``), all when ``None``.
+    TorchRL's ``env.rollout(..., break_when_all_done=True)``: a simulation whose episode
+    has ended is no longer stepped (partial steps; its entries repeat its last step, masked
+    out), and the rollout stops when every simulation is done. ``keys``: entries to keep
+    (root and ``"next"``), all when ``None``. ``max_steps`` only guards against an env that
+    never ends (the task truncates at its time limit).
     """
     env.set_seed(seed)
-    td = env.reset()
-    if not td.batch_size:
-        td = td.unsqueeze(0)
-        unbatched = True
-    else:
-        unbatched = False
-    n = td.batch_size[0]
-    finished = torch.zeros(n, dtype=torch.bool)
-    steps = []
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
-        while not bool(finished.all()):
-            td = policy(td)
-            step_in = td.squeeze(0) if unbatched else td
-            out, nxt = env.step_and_maybe_reset(step_in)
-            if unbatched:
-                out, nxt = out.unsqueeze(0), nxt.unsqueeze(0)
-            mask = ~finished
-            finished = finished | out.get(("next", "done")).reshape(n)
-            kept = out.select(*keys, strict=False) if keys is not None else out.copy()
-            kept.set(("collector", "mask"), mask.clone())
-            steps.append(kept)
-            td = nxt
-    return lazy_stack(steps, dim=1).contiguous()
+        rollout = env.rollout(max_steps, policy, auto_reset=True, break_when_any_done=False,
+                              break_when_all_done=True, auto_cast_to_device=False)
+    if len(rollout.batch_size) == 1:  # an unbatched env: [T]
+        rollout = rollout.unsqueeze(0)
+    if keys is not None:
+        rollout = rollout.select(*keys, strict=False)
+    done = rollout.get(("next", "done")).reshape(*rollout.batch_size).long()
+    # step t belongs to the first episode when no earlier step was done
+    rollout.set(("collector", "mask"), (done.cumsum(-1) - done) == 0)
+    return rollout
 
 
 def flatten_valid(rollout: TensorDictBase) -> TensorDictBase:
