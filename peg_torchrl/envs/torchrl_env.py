@@ -35,6 +35,11 @@ from peg_torchrl.envs.transforms import (
 RAW_KEYS = ("pose", "wrench", "depth", "commanded_wrench", "penetration_um", "physics_error")
 
 
+
+def _task_random(stream: np.random.SeedSequence) -> np.random.RandomState:
+    """The task RNG (start pose, wiggle torques) of one simulation, from its seed stream."""
+    return np.random.RandomState(np.random.MT19937(stream))
+
 class PegInHoleEnv(EnvBase):
     """Batched TorchRL env over dm_control peg-in-hole environments.
 
@@ -101,7 +106,7 @@ class PegInHoleEnv(EnvBase):
     def _set_seed(self, seed: Optional[int]) -> None:
         streams = np.random.SeedSequence(seed).spawn(self._n)
         for env, stream in zip(self.dm_envs, streams):
-            env.task._random = np.random.RandomState(np.random.MT19937(stream))
+            env.task._random = _task_random(stream)
 
     def seed_simulations(self, seeds: Sequence[int]) -> None:
         """Seed simulation ``i`` as an unbatched env seeded ``seeds[i]`` is seeded: after
@@ -112,7 +117,7 @@ class PegInHoleEnv(EnvBase):
             raise ValueError(f"seeds has {len(seeds)} entries: expected one per simulation ({self._n})")
         for env, seed in zip(self.dm_envs, seeds):
             (stream,) = np.random.SeedSequence(seed).spawn(1)
-            env.task._random = np.random.RandomState(np.random.MT19937(stream))
+            env.task._random = _task_random(stream)
 
     def _write_obs(self, i: int, observation: dict) -> None:
         row = self._obs[i]
