@@ -386,6 +386,8 @@ class PPOAlgoConfig:
     ppo_epochs: int = 10
     minibatch_size: int = 256
     lr: float = 3e-4
+    #: decay the policy/critic learning rate linearly from ``lr`` to 0 over the iterations
+    anneal_lr: bool = False
     max_grad_norm: float = 0.5
     loss: PPOLossConfig = field(default_factory=PPOLossConfig)
 
@@ -409,6 +411,9 @@ class GAILAlgoConfig:
     ppo_epochs: int = 20
     minibatch_size: int = 256
     lr: float = 3e-4
+    #: decay the generator's (policy + critic) learning rate linearly from ``lr`` to 0 over
+    #: the iterations; the discriminator's stays ``discriminator_lr``
+    anneal_lr: bool = False
     discriminator_lr: float = 1e-3
     max_grad_norm: float = 0.5
     policy_buffer: int = 0

@@ -279,6 +279,15 @@ def test_gail_options_have_their_effect(demos, option, check):
     assert check(metrics, trainer), metrics
 
 
+@pytest.mark.parametrize("anneal, expected", [(True, [3e-4, 1.5e-4]), (False, [3e-4, 3e-4])])
+def test_anneal_lr_decays_the_generator_lr_linearly_over_the_run(demos, anneal, expected):
+    trainer, _ = _gail_trainer(demos, "algo.discriminator_iters=1", "algo.ppo_epochs=1", "algo.episodes=4",
+                               f"algo.anneal_lr={str(anneal).lower()}", "env.task.episode.time_limit_s=0.3")
+    lrs = [trainer.iteration(i)["lr"] for i in (0, 2)]  # the lr of iteration i: set from i alone
+    assert lrs == pytest.approx(expected)
+    assert trainer.optim_d.param_groups[0]["lr"] == pytest.approx(1e-3)  # the discriminator's stays
+
+
 def test_parallel_envs_roll_out_in_worker_processes(demos):
     from torchrl.envs import ParallelEnv
 

@@ -8,3 +8,4 @@ episodes: 100
 ppo_epochs: 10
 minibatch_size: 256
 lr: 3.0e-4
+anneal_lr: false              # true: lr decays linearly to 0 over the episodes

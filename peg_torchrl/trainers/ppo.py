@@ -98,6 +98,9 @@ class PPOTrainer:
     def iteration(self, iteration: int) -> dict:
         """Collect, (discriminator), rewards + GAE, PPO epochs. Returns the metrics, with
         ``episodes``: success and insertion time (s) of each training episode."""
+        if self.cfg.anneal_lr:  # linear to 0 over the run, from the iteration (resume-safe)
+            for group in self.optim.param_groups:
+                group["lr"] = self.cfg.lr * (1.0 - iteration / self.n_iterations)
         rollout = self.collect(iteration)
         episodes = episode_stats(rollout, self.dt)
         metrics = self.pre_update(rollout)
@@ -107,6 +110,7 @@ class PPOTrainer:
         metrics["train_return"] = float(returns.mean())  # of the reward PPO optimises
         metrics["task_return"] = sum(e["task_return"] for e in episodes) / len(episodes)
         metrics.update(self.ppo_update(flatten_valid(rollout)))
+        metrics["lr"] = self.optim.param_groups[0]["lr"]
         metrics["episodes"] = episodes
         return metrics
 
