@@ -412,8 +412,10 @@ class GAILAlgoConfig:
     minibatch_size: int = 256
     lr: float = 3e-4
     #: decay the generator's (policy + critic) learning rate linearly from ``lr`` to 0 over
-    #: the iterations; the discriminator's stays ``discriminator_lr``
-    anneal_lr: bool = False
+    #: the iterations; the discriminator's stays ``discriminator_lr``. On by default: with a
+    #: constant lr the policy kept drifting after it was good (mean insertion time 11.3 s at
+    #: episode 14, 12.7 s at 20; annealed: 11.8 s at 20, 5 seeds; docs/results.md)
+    anneal_lr: bool = True
     discriminator_lr: float = 1e-3
     max_grad_norm: float = 0.5
     policy_buffer: int = 0

@@ -6,7 +6,7 @@
 # per side per iteration). About 20 episodes on the robot.
 #   algo.discriminator_iters=300 algo.loss.reward_form=gail|log_d|airl
 #   algo.loss.gradient_penalty=10 algo.loss.absorbing=true algo.bc_warm_start_epochs=20
-#   algo.episodes_per_iter=4 algo.parallel=true algo.policy_buffer=5000 algo.anneal_lr=true
+#   algo.episodes_per_iter=4 algo.parallel=true algo.policy_buffer=5000 algo.anneal_lr=false
 defaults:
   - gail_schema
 
@@ -15,7 +15,7 @@ discriminator_iters: 100
 ppo_epochs: 20                # generator passes per episode (PPO's 10 learned slower: docs/results.md)
 minibatch_size: 256
 lr: 3.0e-4
-anneal_lr: false              # true: lr decays linearly to 0 over the episodes
+anneal_lr: true               # generator lr decays linearly to 0 over the episodes (constant drifted late: docs/results.md)
 discriminator_lr: 1.0e-3
 loss:
   reward_form: airl           # discriminator logit: no survival bias on a task that ends at success
