@@ -35,10 +35,10 @@ from peg_torchrl.envs.transforms import (
 RAW_KEYS = ("pose", "wrench", "depth", "commanded_wrench", "penetration_um", "physics_error")
 
 
-
 def _task_random(stream: np.random.SeedSequence) -> np.random.RandomState:
     """The task RNG (start pose, wiggle torques) of one simulation, from its seed stream."""
     return np.random.RandomState(np.random.MT19937(stream))
+
 
 class PegInHoleEnv(EnvBase):
     """Batched TorchRL env over dm_control peg-in-hole environments.
