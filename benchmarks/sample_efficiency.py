@@ -140,7 +140,8 @@ def aggregate(runs: list[dict]) -> dict:
         for step in steps:
             pts = [p for r in mine for p in r["curve"] if p["step"] == step]
             rows.append({"step": step, "n": len(pts), "success": mean_ci([p["success"] for p in pts]),
-                         "time": mean_ci([p["time"] for p in pts])})
+                         "time": mean_ci([p["time"] for p in pts]),
+                         "per_seed": [(p["success"], p["time"]) for p in pts]})
         table[algo] = {"rows": rows, "train_wall_s": mean_ci([r["train_wall_s"] for r in mine])}
     return table
 
@@ -203,11 +204,13 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
                   "--ppo-episodes 100 --eval-every 1 --eval-episodes 20`.", ""]
     lines += [f"Scripted expert on the same starts: success {expert['success'] * 100:.0f} %, mean insertion "
               f"time {expert['time']:.2f} s (median {expert['median']:.2f} s).", "",
-              "| algo | training episode | seeds | success (%) | mean insertion time (s) |",
-              "| --- | --- | --- | --- | --- |"]
+              "| algo | training episode | seeds | success (%) | mean insertion time (s) | per seed (%, s) |",
+              "| --- | --- | --- | --- | --- | --- |"]
     for algo, data in table.items():
         for r in data["rows"]:
-            lines.append(f"| {algo} | {r['step']} | {r['n']} | {fmt(r['success'], 100)} | {fmt(r['time'])} |")
+            seeds = ", ".join(f"{100 * a:.0f} / {t:.1f}" for a, t in r["per_seed"])
+            lines.append(f"| {algo} | {r['step']} | {r['n']} | {fmt(r['success'], 100)} | {fmt(r['time'])} "
+                         f"| {seeds} |")
     lines += ["", "Training episodes themselves (the paper's measure: each robot episode's insertion time "
               "and its 5-episode moving average), mean over seeds:", "",
               "| algo | training episode | success of that episode (share of seeds) | insertion time (s) | "
@@ -225,6 +228,17 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
               "| --- | --- |"]
     for algo, data in table.items():
         lines.append(f"| {algo} | {fmt(data['train_wall_s'])} |")
+    disc = {algo: [r for run in runs if run["algo"] == algo
+                   for r in training_curve(run["algo"], run["seed"], args.out) if "expert_accuracy" in r]
+            for algo in table}
+    disc = {algo: rows for algo, rows in disc.items() if rows}
+    if disc:
+        keys = ("expert_accuracy", "policy_accuracy", "d_expert", "d_policy")
+        lines += ["", "Discriminator, mean over its iterations, the training episodes and the seeds:", "",
+                  "| algo | " + " | ".join(keys) + " |", "| --- |" + " --- |" * len(keys)]
+        for algo, rows in disc.items():
+            means = [f"{np.mean([r[k] for r in rows]):.2f}" for k in keys]
+            lines.append(f"| {algo} | " + " | ".join(means) + " |")
     lines += ["", "![success and insertion time vs training episode](results.png)", "",
               "Paper (robot, 6 µm): about 20 episodes; mean insertion time (5-episode moving average) "
               "from > 20 s to < 15 s. Inoue et al. (Q-learning, 10 µm): at least 100 episodes.", ""]
