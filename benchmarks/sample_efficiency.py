@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from peg_torchrl import simulator_versions
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "outputs" / "benchmarks" / "sample_efficiency"
 T95 = {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31, 9: 2.26}
@@ -94,13 +96,14 @@ def run(algo: str, seed: int, args) -> dict:
     cfg = compose(overrides(algo, seed, args))
     env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
+    simulator = simulator_versions()
     if saved.exists() and not args.rerun:
         out = json.loads(saved.read_text())
-        if (out.get("env"), out.get("algo_config"), out.get("overrides")) == (
-                env_cfg, algo_cfg, overrides(algo, seed, args)):
+        if (out.get("env"), out.get("algo_config"), out.get("overrides"), out.get("simulator_versions")) == (
+                env_cfg, algo_cfg, overrides(algo, seed, args), simulator):
             return out
         print(f"{algo} seed {seed}: the saved run in {run_dir} used other settings (other episodes, "
-              "evaluation period or algorithm defaults): running it again", file=sys.stderr)
+              "evaluation period, algorithm defaults or MuJoCo release): running it again", file=sys.stderr)
     curve = [untrained(cfg)] if algo != "bc" else []
     t0 = time.time()
     result = train(cfg, run_dir)
@@ -116,7 +119,8 @@ def run(algo: str, seed: int, args) -> dict:
     history = json.loads((run_dir / "metrics.json").read_text())["history"]
     loop_wall = result["train_wall_s"] + sum(row.get("eval_wall_s", 0.0) for row in history)
     out = {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": loop_wall, "run_wall_s": wall,
-           "overrides": overrides(algo, seed, args), "env": env_cfg, "algo_config": algo_cfg}
+           "overrides": overrides(algo, seed, args), "env": env_cfg, "algo_config": algo_cfg,
+           "simulator_versions": simulator}
     tmp = saved.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1))
     tmp.replace(saved)
@@ -180,6 +184,14 @@ def _shown(path) -> str:
     return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(p)
 
 
+def _simulators(runs: list[dict]) -> str:
+    """The runs' MuJoCo / dm_control releases, e.g. ``"mujoco 4.0.1, dm-control 1.0.52"``
+    (several when the runs mix releases: their figures are then not comparable)."""
+    seen = sorted({", ".join(f"{k} {v}" for k, v in sorted(r["simulator_versions"].items()))
+                   if r.get("simulator_versions") else "not recorded" for r in runs})
+    return " / ".join(seen) + (" (**runs of different releases**)" if len(seen) > 1 else "")
+
+
 def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path) -> None:
     def fmt(pair, scale=1.0, unit=""):
         m, h = pair
@@ -195,7 +207,7 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
              + (f" (PPO every {args.ppo_eval_every})" if args.ppo_eval_every else "")
              + f" on the same {args.eval_episodes} held-out starts (sampled "
              "actions; a failure counts its full 30 s). Mean ± 95 % t-interval over seeds "
-             "(no interval with one seed).", ""]
+             "(no interval with one seed). Simulator: " + _simulators(runs) + ".", ""]
     full = len(args.seeds) >= 5 and args.episodes >= 20 and args.eval_every == 1 and args.eval_episodes >= 20
     if not full:
         lines += ["**This is a reduced run** (fewer seeds, episodes or evaluation starts than the issue's "

@@ -26,6 +26,7 @@ from peg_torchrl.trainers import (
     read_policy_file,
     train,
 )
+from peg_torchrl.trainers import run as run_module
 from peg_torchrl.trainers.checkpoint import list_checkpoints, save_checkpoint
 from peg_torchrl.trainers.common import build_networks, seed_everything
 from peg_torchrl.trainers.run import prepare_demos
@@ -135,6 +136,19 @@ def test_demos_of_other_task_settings_warn_with_the_fields(demos, recwarn):
     assert not [w for w in recwarn if "other task settings" in str(w.message)]
     cfg = smoke(demos, "env.task.contact.friction=0.1")
     with pytest.warns(UserWarning, match=r"other task settings.*contact\.friction: 0\.06 -> 0\.1"):
+        prepare_demos(cfg, build_env(cfg))
+
+
+def test_scripted_demos_of_another_mujoco_release_warn_with_the_versions(demos, recwarn, monkeypatch):
+    cfg = smoke(demos)
+    meta = json.loads((demos / "meta.json").read_text())
+    assert meta["simulator_versions"] == peg_torchrl.simulator_versions()
+    prepare_demos(cfg, build_env(cfg))
+    assert not [w for w in recwarn if "recorded with mujoco" in str(w.message)]
+    installed = peg_torchrl.simulator_versions()
+    monkeypatch.setattr(run_module, "simulator_versions", lambda: {**installed, "mujoco": "9.0.0"})
+    with pytest.warns(UserWarning, match=rf"recorded with dm-control .*, mujoco {installed['mujoco']}; "
+                                         r"installed is dm-control .*, mujoco 9\.0\.0"):
         prepare_demos(cfg, build_env(cfg))
 
 
@@ -336,6 +350,21 @@ def test_checkpoint_of_another_config_or_version_is_refused(demos, tmp_path, mon
     monkeypatch.setattr(peg_torchrl, "__version__", "9.9.9")
     with pytest.raises(CheckpointError, match="written by peg-torchrl 0.1.0, this is 9.9.9"):
         load_checkpoint(tmp_path)
+
+
+def test_checkpoint_of_another_mujoco_release_is_refused(tmp_path, monkeypatch):
+    save_checkpoint(tmp_path, 1, {"w": torch.ones(3)}, {"seed": 0})
+    installed = peg_torchrl.simulator_versions()
+    assert set(installed) == {"mujoco", "dm-control"} and "missing" not in installed.values()
+    assert load_checkpoint(tmp_path)["simulator_versions"] == installed
+    monkeypatch.setattr(peg_torchrl, "simulator_versions", lambda: {**installed, "mujoco": "9.0.0"})
+    with pytest.raises(CheckpointError, match=rf"mujoco {installed['mujoco']} vs 9.0.0"):
+        load_checkpoint(tmp_path)
+    # a checkpoint written before the versions were recorded still loads
+    payload = torch.load(list_checkpoints(tmp_path)[-1], weights_only=False)
+    del payload["simulator_versions"]
+    torch.save(payload, list_checkpoints(tmp_path)[-1])
+    assert torch.equal(load_checkpoint(tmp_path)["state"]["w"], torch.ones(3))
 
 
 def test_a_crash_while_writing_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):

@@ -30,7 +30,7 @@ from typing import Any, Optional
 import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 
-from peg_torchrl import __version__
+from peg_torchrl import __version__, simulator_versions
 from peg_torchrl.data.layout import (
     FIELDS,
     FORMAT_NAME,
@@ -245,6 +245,8 @@ class DemoStore:
             "format": FORMAT_NAME,
             "schema_version": SCHEMA_VERSION,
             "package_version": __version__,
+            # the MuJoCo release of a simulated recording ("hardware" recordings: none)
+            "simulator_versions": simulator_versions() if source != "hardware" else None,
             "created_utc": _now(),
             "updated_utc": _now(),
             "source": source,

@@ -1,7 +1,7 @@
 """Checkpoints: one file per iteration, written atomically (temp file, fsync, rename) and
-rotated; each carries the run's config, its hash and the package version, and loading
-refuses a checkpoint made by another config or version with a message naming the
-difference."""
+rotated; each carries the run's config, its hash, the package version and the simulator's
+(MuJoCo, dm_control) versions, and loading refuses a checkpoint made by another config or
+version with a message naming the difference."""
 
 from __future__ import annotations
 
@@ -71,7 +71,8 @@ def save_checkpoint(directory, iteration: int, state: dict, config: dict, keep: 
     path = directory / f"ckpt_{iteration:06d}.pt"
     tmp = path.with_suffix(".pt.tmp")
     payload = {"format": FORMAT, "format_version": FORMAT_VERSION, "package_version": peg_torchrl.__version__,
-               "config": config, "config_hash": config_hash(config), "iteration": iteration, "state": state}
+               "simulator_versions": peg_torchrl.simulator_versions(), "config": config,
+               "config_hash": config_hash(config), "iteration": iteration, "state": state}
     with open(tmp, "wb") as f:
         torch.save(payload, f)
         f.flush()
@@ -101,7 +102,9 @@ def find_checkpoint(path) -> Path:
 
 
 def load_checkpoint(path, config: Optional[dict] = None) -> dict:
-    """Load a checkpoint and check its format, package version and (when ``config`` is
+    """Load a checkpoint and check its format, package version, simulator versions (a
+    MuJoCo release changes the trajectories, so the resumed run would not be the same run;
+    checkpoints written before these were recorded are not checked) and (when ``config`` is
     given) that it was made with the same config. Raises :class:`CheckpointError`."""
     path = find_checkpoint(path)
     try:
@@ -113,6 +116,13 @@ def load_checkpoint(path, config: Optional[dict] = None) -> dict:
     if payload["package_version"] != peg_torchrl.__version__:
         raise CheckpointError(f"{path}: was written by peg-torchrl {payload['package_version']}, this is "
                               f"{peg_torchrl.__version__}: resume with the version that wrote it")
+    recorded, installed = payload.get("simulator_versions"), peg_torchrl.simulator_versions()
+    if recorded is not None and recorded != installed:
+        names = sorted(set(recorded) | set(installed))
+        diff = ", ".join(f"{k} {recorded.get(k)} vs {installed.get(k)}" for k in names
+                         if recorded.get(k) != installed.get(k))
+        raise CheckpointError(f"{path}: was written with other simulator versions than installed ({diff}; "
+                              "checkpoint vs installed): resume with the versions that wrote it")
     if config is not None and config_hash(config) != payload["config_hash"]:
         diff = "; ".join(config_diff(payload["config"], config))
         raise CheckpointError(f"{path}: was made with a different config ({diff}); resume with the run's "

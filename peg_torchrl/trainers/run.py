@@ -13,6 +13,7 @@ from typing import Optional
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from peg_torchrl import simulator_versions
 from peg_torchrl.trainers.checkpoint import (
     CheckpointError,
     checkpoint_dir,
@@ -67,10 +68,20 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
                       f"this run's env ({'; '.join(differ)}); record them again into another "
                       "demos.path (or delete the dataset) to train on demonstrations of this task",
                       stacklevel=2)
+    recorded, installed = meta.get("simulator_versions"), simulator_versions()
+    if cfg.demos.source == "scripted" and recorded and recorded != installed:
+        warnings.warn(f"{path}: the scripted demonstrations were recorded with {_releases(recorded)}; "
+                      f"installed is {_releases(installed)}, with which the same seeds give other "
+                      "trajectories (and other results): record them again into another demos.path "
+                      "to train on this release's demos", stacklevel=2)
     if not any(ep.get("success") for ep in meta["episodes"]):
         raise DemoDataError(path / "meta.json", "episodes", f"none of the {len(meta['episodes'])} "
                             "demonstrations inserts the peg: expected at least one successful episode")
     return load_demos(path, env=env)[:], path
+
+
+def _releases(versions: dict) -> str:
+    return ", ".join(f"{k} {v}" for k, v in sorted(versions.items()))
 
 
 def task_differences(recorded: Optional[dict], current: dict, prefix: str = "") -> list[str]:
