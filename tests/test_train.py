@@ -139,6 +139,17 @@ def test_demos_of_other_task_settings_warn_with_the_fields(demos, recwarn):
         prepare_demos(cfg, build_env(cfg))
 
 
+def test_demos_of_another_scripted_expert_warn_with_its_settings(demos, recwarn):
+    cfg = smoke(demos)
+    prepare_demos(cfg, build_env(cfg))
+    assert not [w for w in recwarn if "another scripted expert" in str(w.message)]
+    recorded = cfg.demos.expert.epsilon
+    cfg = smoke(demos, "demos.expert.epsilon=0.3", "demos.expert.backoff_s=0.5")
+    with pytest.warns(UserWarning, match=r"another scripted expert.*demos\.expert\.backoff_s: 0\.3 -> 0\.5; "
+                                         rf"demos\.expert\.epsilon: {recorded} -> 0\.3"):
+        prepare_demos(cfg, build_env(cfg))
+
+
 def test_scripted_demos_of_another_mujoco_release_warn_with_the_versions(demos, recwarn, monkeypatch):
     cfg = smoke(demos)
     meta = json.loads((demos / "meta.json").read_text())

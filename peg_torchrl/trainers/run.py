@@ -52,16 +52,26 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
     path = Path(cfg.demos.path)
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
+    expert = None
     if cfg.demos.source == "scripted":
         expert = OmegaConf.to_container(cfg.demos.expert, resolve=True)
         expert.pop("_target_", None)
         config = task_config(env)
         # One dataset per path, whatever the run's seed: demos are recorded with seeds 0, 1, ...
         ensure_demos(path, cfg.n_demos, seed=0, clearance_um=config.geometry.clearance_um,
-                     task=config.to_dict(), epsilon=expert.pop("epsilon"), expert=expert,
+                     task=config.to_dict(), epsilon=expert["epsilon"],
+                     expert={k: v for k, v in expert.items() if k != "epsilon"},
                      only_success=cfg.demos.only_success, max_attempts=cfg.demos.max_attempts,
                      progress=cfg.progress)
     meta = read_demos(path, env=env).meta
+    if expert is not None and meta.get("source") == "scripted":
+        recorded = (meta.get("recorder") or {}).get("settings")
+        differ = task_differences(recorded, expert, "demos.expert.")
+        if differ:
+            warnings.warn(f"{path}: the demonstrations were recorded by another scripted expert than "
+                          f"this run's demos.expert ({'; '.join(differ)}); record them again into "
+                          "another demos.path (or delete the dataset) for this expert's demos",
+                          stacklevel=2)
     differ = task_differences(meta.get("task"), task_config(env).to_dict())
     if differ:
         warnings.warn(f"{path}: the demonstrations were recorded with other task settings than "
