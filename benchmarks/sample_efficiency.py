@@ -198,9 +198,12 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
         return f"{m * scale:.1f}{unit}" + ("" if math.isnan(h) else f" ± {h * scale:.1f}")
 
     cmd = " ".join(["python", "benchmarks/sample_efficiency.py", *sys.argv[1:]])
+    demo_set = [o for o in args.gail_set if o.startswith(("demos.", "n_demos"))]
     lines = ["# Results: sample efficiency at 6 µm (simulation)", "",
              f"Measured with `{cmd}`, CPU only (torch 1 thread), on a shared 2-core machine.",
-             "", f"Setup: 6 µm clearance, 8 scripted demos (`{_shown(args.demos)}`), seeds {args.seeds}, "
+             "", f"Setup: 6 µm clearance, 8 scripted demos (`{_shown(args.demos)}`"
+             + "".join(f"; GAIL runs: {', '.join(f'`{o}`' for o in demo_set)}" if demo_set else "")
+             + f"), seeds {args.seeds}, "
              f"GAIL {args.episodes} and PPO {args.ppo_episodes} training episodes (gail_bc: GAIL after "
              f"{args.bc_warm_epochs} BC epochs on the demos), evaluation every "
              f"{args.eval_every} episodes"
