@@ -101,7 +101,7 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
         expert.pop("_target_", None)
         results = record_scripted(path, cfg.n_episodes, seed=cfg.seed, epsilon=expert.pop("epsilon"),
                                   expert=expert, only_success=cfg.demos.only_success,
-                                  max_attempts=cfg.demos.max_attempts, **env_kwargs)
+                                  max_attempts=cfg.demos.max_attempts, label=cfg.demos.label, **env_kwargs)
     elif cfg.n_episodes > 0:
         from peg_torchrl.data.teleop import run_teleop
 

@@ -237,11 +237,14 @@ class LabellerConfig:
 @dataclass
 class ScriptedDemosConfig:
     """``demos=scripted``: headless :class:`~peg_torchrl.envs.ScriptedExpert` episodes;
-    ``expert.epsilon`` is the action noise (probability of a random action per step)."""
+    ``expert.epsilon`` is the action noise (probability of a random action per step);
+    ``label`` the stored action: ``executed`` (what the env ran) or ``intended`` (the
+    expert's choice before the noise, as in DART)."""
 
     source: str = "scripted"
     path: str = "data/demos/scripted"
     expert: ExpertConfig = field(default_factory=lambda: ExpertConfig(epsilon=0.05))
+    label: str = "executed"
     only_success: bool = True
     max_attempts: Optional[int] = None
 

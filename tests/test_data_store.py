@@ -106,6 +106,31 @@ def test_scripted_recording_is_reproducible_and_meta_complete(dataset, tmp_path)
         read_demos(tmp_path / "quiet").steps["action"], read_demos(path).episode(0)["action"])
 
 
+def test_intended_labels_keep_the_noisy_trajectory_and_store_the_experts_choice(tmp_path):
+    noisy = dict(seed=0, epsilon=0.3, progress=False, **TASK)
+    executed = record_scripted(tmp_path / "executed", 2, **noisy)
+    intended = record_scripted(tmp_path / "intended", 2, label="intended", **noisy)
+    a, b = read_demos(tmp_path / "executed").steps, read_demos(tmp_path / "intended").steps
+    # the same episodes (same noise draws), the same commands and poses: only the labels differ
+    assert [r.steps for r in executed] == [r.steps for r in intended]
+    assert torch.equal(a["command"], b["command"]) and torch.equal(a["next", "pose"], b["next", "pose"])
+    differ = (a["action"] != b["action"]).any(-1)
+    assert 0 < int(differ.sum()) < 0.3 * a.batch_size[0]  # about 3/4 of the noisy steps
+    assert (b["action"].sum(-1) == 1).all()
+    # the intended label is the rule's choice: a noise-free expert on the same poses agrees
+    expert = ScriptedExpert()
+    for t in range(b.batch_size[0]):
+        if b["is_init"][t]:
+            expert.reset()
+        assert expert.act_on_z(float(b["pose"][t, 2])) == int(b["action"][t].argmax())
+    assert json.loads((tmp_path / "intended" / "meta.json").read_text())["recorder"]["label"] == "intended"
+    with pytest.raises(DemoDataError, match=r"recorder.label.*'intended' labels, this recording's"):
+        record_scripted(tmp_path / "intended", 3, **noisy)
+    assert read_demos(tmp_path / "intended").n_episodes == 2
+    with pytest.raises(ValueError, match=r"label='clean' is invalid"):
+        record_scripted(tmp_path / "x", 1, label="clean", **noisy)
+
+
 def test_offline_windowing_at_load_equals_what_the_env_computed_online(tmp_path):
     env = make_env(seed=3, window=5, eps=0.1, history=3, **TASK)
     store = DemoStore.create(tmp_path / "d", clearance_um=50.0, source="scripted")

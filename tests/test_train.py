@@ -102,6 +102,7 @@ def test_typos_unknown_names_and_wrong_types_fail_at_composition(override, error
     ("algo.episodes=0", r"algo.episodes=0 is invalid"),
     ("algo=bc algo.lr=-1", r"algo.lr=-1.0 is invalid"),
     ("eval.batch=0", r"eval.batch=0 is invalid: expected >= 1"),
+    ("demos.label=noisy", r"demos.label='noisy' is invalid: expected one of \('executed', 'intended'\)"),
 ])
 def test_bad_values_fail_before_training_naming_the_setting(tmp_path, override, match):
     cfg = compose_train(["experiment=smoke", *QUIET, *override.split()]) if "bc" not in override \
@@ -147,6 +148,9 @@ def test_demos_of_another_scripted_expert_warn_with_its_settings(demos, recwarn)
     cfg = smoke(demos, "demos.expert.epsilon=0.3", "demos.expert.backoff_s=0.5")
     with pytest.warns(UserWarning, match=r"another scripted expert.*demos\.expert\.backoff_s: 0\.3 -> 0\.5; "
                                          rf"demos\.expert\.epsilon: {recorded} -> 0\.3"):
+        prepare_demos(cfg, build_env(cfg))
+    cfg = smoke(demos, "demos.label=intended")
+    with pytest.warns(UserWarning, match=r"another scripted expert.*demos\.label: 'executed' -> 'intended'"):
         prepare_demos(cfg, build_env(cfg))
 
 

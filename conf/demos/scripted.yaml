@@ -7,4 +7,5 @@ defaults:
 path: data/demos/scripted
 expert:
   epsilon: 0.05
+label: executed        # intended: store the expert's action before the noise (DART)
 only_success: true

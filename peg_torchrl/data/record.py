@@ -19,10 +19,14 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Compose, InitTracker, StepCounter, TransformedEnv
 
 from peg_torchrl.data.layout import FIELDS, OBSERVATION_FIELDS
-from peg_torchrl.data.store import DemoStore
+from peg_torchrl.data.store import DemoDataError, DemoStore
 
 #: Number of demonstrations the paper used, and the default dataset size.
 DEFAULT_N_EPISODES = 8
+#: What a scripted recording stores as ``action`` (see :func:`record_scripted`).
+LABELS = ("executed", "intended")
+#: Where the expert module writes its action before the noise during a recording.
+INTENDED_KEY = "expert_intended_action"
 
 
 @dataclasses.dataclass
@@ -96,7 +100,7 @@ def record_scripted(path, n_episodes: int = DEFAULT_N_EPISODES, *, seed: int = 0
                     clearance_um: Optional[float] = None, task: Optional[Mapping] = None,
                     epsilon: float = 0.05, expert: Optional[Mapping] = None, only_success: bool = True,
                     max_attempts: Optional[int] = None, progress: bool | Callable = True,
-                    **overrides: Any) -> list[EpisodeSummary]:
+                    label: str = "executed", **overrides: Any) -> list[EpisodeSummary]:
     """Record ``n_episodes`` headless ``ScriptedExpert`` episodes into the dataset at
     ``path`` (created, or appended to when it exists with the same clearance).
 
@@ -105,6 +109,10 @@ def record_scripted(path, n_episodes: int = DEFAULT_N_EPISODES, *, seed: int = 0
 
     Args:
         epsilon: action noise: probability of a uniformly random action each step.
+        label: the stored ``action``: ``"executed"``, the one the env ran (a random one
+            where the noise fired), or ``"intended"``, the expert's own choice at that
+            step before the noise (noise injection as in DART, Laskey et al. 2017: the
+            noise widens the states the demos visit, the labels stay the expert's).
         expert: other :class:`~peg_torchrl.envs.ScriptedExpert` settings (times s, mm).
         only_success: keep only successful episodes (else failures are saved too).
         max_attempts: give up after this many attempts (default ``3 * n_episodes``).
@@ -116,6 +124,8 @@ def record_scripted(path, n_episodes: int = DEFAULT_N_EPISODES, *, seed: int = 0
 
     if n_episodes < 0:
         raise ValueError(f"n_episodes={n_episodes!r} is invalid: expected >= 0")
+    if label not in LABELS:
+        raise ValueError(f"label={label!r} is invalid: expected one of {LABELS}")
     max_attempts = 3 * n_episodes if max_attempts is None else max_attempts
     env = recording_env(seed, clearance_um, task, **overrides)
     config = _base(env).config
@@ -126,8 +136,13 @@ def record_scripted(path, n_episodes: int = DEFAULT_N_EPISODES, *, seed: int = 0
     store = DemoStore.create(
         path, clearance_um=config.geometry.clearance_um, source="scripted",
         control_timestep_s=config.episode.control_timestep_s, task=config.to_dict(), seed=seed,
-        recorder={"expert": "ScriptedExpert", "settings": settings, "only_success": only_success},
+        recorder={"expert": "ScriptedExpert", "settings": settings, "only_success": only_success,
+                  "label": label},
     )
+    stored_label = (store.read_meta().get("recorder") or {}).get("label", "executed")
+    if stored_label != label:
+        raise DemoDataError(store.meta_file, "recorder.label", f"the dataset's actions are {stored_label!r} "
+                            f"labels, this recording's {label!r}: record into another directory")
     done_before = store.episodes()
     first = max((ep.get("attempt", -1) for ep in done_before), default=-1) + 1
     max_steps = int(round(config.episode.time_limit_s / config.episode.control_timestep_s)) + 1
@@ -140,10 +155,10 @@ def record_scripted(path, n_episodes: int = DEFAULT_N_EPISODES, *, seed: int = 0
                 break
             episode_seed = seed + attempt
             env.set_seed(episode_seed)
-            policy = ScriptedExpert(**settings, seed=episode_seed).as_module()
+            policy = ScriptedExpert(**settings, seed=episode_seed).as_module(intended_key=INTENDED_KEY)
             with torch.no_grad():
                 rollout = env.rollout(max_steps, policy, break_when_any_done=True)
-            steps = demo_steps(rollout)
+            steps = demo_steps(rollout, action=rollout.get(INTENDED_KEY) if label == "intended" else None)
             success = bool(steps.get(("next", "terminated"))[-1])
             summary = EpisodeSummary(attempt=attempt, seed=episode_seed, success=success,
                                      steps=steps.batch_size[0],

@@ -66,6 +66,7 @@ class ScriptedExpert:
         self._step = 0
         self._phase = PegAction.PUSH
         self._last_stall = 0
+        self.intended_action = int(PegAction.PUSH)
 
     def act_on_z(self, z_mm: float) -> int:
         """Next action from the tip height z (mm, hole frame) observed now."""
@@ -86,9 +87,11 @@ class ScriptedExpert:
                 self._z.append(z_mm)
             elif self._phase == PegAction.PUSH_WIGGLE and since_stall >= self.calm_steps:
                 self._phase = PegAction.PUSH
+        #: the action the rule chose at this step, before the ``epsilon`` noise
+        self.intended_action = int(self._phase)
         if self.epsilon > 0 and self._rng.random() < self.epsilon:
             return int(self._rng.integers(N_ACTIONS))
-        return int(self._phase)
+        return self.intended_action
 
     def act(self, time_step) -> int:
         """Action for a dm_control ``TimeStep`` of the peg-in-hole task."""
@@ -97,21 +100,23 @@ class ScriptedExpert:
         return self.act_on_z(float(time_step.observation["pose"][2]))
 
     def as_module(self, pose_key="pose", action_key="action", init_key="is_init",
-                  one_hot: bool = True) -> ScriptedExpertModule:
+                  one_hot: bool = True, intended_key=None) -> ScriptedExpertModule:
         """A TensorDict policy around copies of this expert's settings."""
-        return ScriptedExpertModule(self, pose_key, action_key, init_key, one_hot)
+        return ScriptedExpertModule(self, pose_key, action_key, init_key, one_hot, intended_key)
 
 
 class ScriptedExpertModule(TensorDictModuleBase):
     """TensorDict form of :class:`ScriptedExpert`: reads ``pose`` (raw, mm) and ``is_init``
-    and writes ``action`` (one-hot by default, as the TorchRL env expects)."""
+    and writes ``action`` (one-hot by default, as the TorchRL env expects); with
+    ``intended_key`` also the action the rule chose before the ``epsilon`` noise (the
+    label of a noise-injected demonstration)."""
 
     def __init__(self, expert: ScriptedExpert, pose_key="pose", action_key="action",
-                 init_key="is_init", one_hot: bool = True):
+                 init_key="is_init", one_hot: bool = True, intended_key=None):
         super().__init__()
         self.expert = expert
         self.in_keys = [pose_key, init_key]
-        self.out_keys = [action_key]
+        self.out_keys = [action_key] + ([intended_key] if intended_key is not None else [])
         self.one_hot = one_hot
         self._experts: list[ScriptedExpert] = []
 
@@ -132,16 +137,14 @@ class ScriptedExpertModule(TensorDictModuleBase):
         z = tensordict.get(pose_key)[..., 2].reshape(-1)
         init = tensordict.get(init_key, None)
         init = torch.ones_like(z, dtype=torch.bool) if init is None else init.reshape(-1)
-        actions = []
+        actions, intended = [], []
         for i in range(z.numel()):
             expert = self._expert(i)
             if bool(init[i]):
                 expert.reset()
             actions.append(expert.act_on_z(float(z[i])))
-        index = torch.tensor(actions, dtype=torch.long).reshape(tensordict.batch_size)
-        if self.one_hot:
-            value = torch.nn.functional.one_hot(index, N_ACTIONS)
-        else:
-            value = index
-        tensordict.set(self.out_keys[0], value)
+            intended.append(expert.intended_action)
+        for key, chosen in zip(self.out_keys, (actions, intended)):
+            index = torch.tensor(chosen, dtype=torch.long).reshape(tensordict.batch_size)
+            tensordict.set(key, torch.nn.functional.one_hot(index, N_ACTIONS) if self.one_hot else index)
         return tensordict

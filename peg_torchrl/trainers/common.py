@@ -46,6 +46,10 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg.logger.backend in LOGGERS, "logger.backend", cfg.logger.backend, f"one of {LOGGERS}")
     _check(cfg.threads >= 1, "threads", cfg.threads, ">= 1")
     _check(cfg.n_demos >= 1, "n_demos", cfg.n_demos, ">= 1 demonstration")
+    if cfg.demos.source == "scripted":
+        from peg_torchrl.data.record import LABELS
+
+        _check(cfg.demos.label in LABELS, "demos.label", cfg.demos.label, f"one of {LABELS}")
     _check(cfg.eval.episodes >= 0, "eval.episodes", cfg.eval.episodes, ">= 0 (0: no evaluation)")
     _check(cfg.eval.every >= 0, "eval.every", cfg.eval.every, ">= 0 episodes (0: only at the end)")
     _check(cfg.eval.batch >= 1, "eval.batch", cfg.eval.batch, ">= 1 simulations (1: one episode at a time)")

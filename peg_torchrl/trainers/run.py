@@ -62,11 +62,13 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
                      task=config.to_dict(), epsilon=expert["epsilon"],
                      expert={k: v for k, v in expert.items() if k != "epsilon"},
                      only_success=cfg.demos.only_success, max_attempts=cfg.demos.max_attempts,
-                     progress=cfg.progress)
+                     label=cfg.demos.label, progress=cfg.progress)
     meta = read_demos(path, env=env).meta
     if expert is not None and meta.get("source") == "scripted":
-        recorded = (meta.get("recorder") or {}).get("settings")
-        differ = task_differences(recorded, expert, "demos.expert.")
+        recorder = meta.get("recorder") or {}
+        differ = task_differences(recorder.get("settings"), expert, "demos.expert.")
+        if recorder.get("label", "executed") != cfg.demos.label:
+            differ.append(f"demos.label: {recorder.get('label', 'executed')!r} -> {cfg.demos.label!r}")
         if differ:
             warnings.warn(f"{path}: the demonstrations were recorded by another scripted expert than "
                           f"this run's demos.expert ({'; '.join(differ)}); record them again into "
