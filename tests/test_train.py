@@ -140,9 +140,17 @@ def test_demos_of_other_task_settings_warn_with_the_fields(demos, recwarn):
         prepare_demos(cfg, build_env(cfg))
 
 
-def test_demos_of_another_scripted_expert_warn_with_its_settings(demos, recwarn):
+def test_demos_of_another_scripted_expert_warn_with_its_settings(demos, recwarn, tmp_path):
     cfg = smoke(demos)
     prepare_demos(cfg, build_env(cfg))
+    assert not [w for w in recwarn if "another scripted expert" in str(w.message)]
+    # a recording that left the expert's settings at their defaults matches them
+    plain = tmp_path / "plain"
+    record_scripted(plain, 1, seed=0, epsilon=cfg.demos.expert.epsilon, clearance_um=50.0,
+                    task={"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}},
+                    progress=False)
+    cfg_plain = smoke(demos, f"demos.path={plain}", "n_demos=1")
+    prepare_demos(cfg_plain, build_env(cfg_plain))
     assert not [w for w in recwarn if "another scripted expert" in str(w.message)]
     recorded = cfg.demos.expert.epsilon
     cfg = smoke(demos, "demos.expert.epsilon=0.3", "demos.expert.backoff_s=0.5")

@@ -3,6 +3,7 @@ the algorithm's iterations with logging and checkpoints, final evaluation, expor
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import time
@@ -48,6 +49,7 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
     ``n_demos`` (scripted source only), then load them windowed by ``env``'s transforms.
     Errors (another clearance or control rate, no successful episode) name the dataset."""
     from peg_torchrl.data import DemoDataError, ensure_demos, load_demos, read_demos
+    from peg_torchrl.envs import ScriptedExpert
 
     path = Path(cfg.demos.path)
     if not path.is_absolute() and base_dir is not None:
@@ -66,7 +68,11 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
     meta = read_demos(path, env=env).meta
     if expert is not None and meta.get("source") == "scripted":
         recorder = meta.get("recorder") or {}
-        differ = task_differences(recorder.get("settings"), expert, "demos.expert.")
+        recorded = recorder.get("settings")
+        if recorded is not None:  # a setting the recording left out had the expert's default
+            defaults = {k: v.default for k, v in inspect.signature(ScriptedExpert).parameters.items()}
+            recorded = {k: recorded.get(k, defaults.get(k)) for k in expert}
+        differ = task_differences(recorded, expert, "demos.expert.")
         if recorder.get("label", "executed") != cfg.demos.label:
             differ.append(f"demos.label: {recorder.get('label', 'executed')!r} -> {cfg.demos.label!r}")
         if differ:
