@@ -97,6 +97,7 @@ def test_scripted_recording_is_reproducible_and_meta_complete(dataset, tmp_path)
     assert meta["control_rate_hz"] == 100.0 and meta["package_version"]
     assert meta["task"]["geometry"]["hole_depth_mm"] == 3.0
     assert meta["recorder"]["settings"]["epsilon"] == 0.05
+    assert meta["recorder"]["settings"]["backoff_s"] == 0.3  # defaults are recorded too
     assert [e["seed"] for e in meta["episodes"]] == [0, 1, 2]
     assert "mm" in meta["units"]["pose"] and "N·m" in meta["units"]["wrench"]
     assert meta["fields"]["next.pose"] == {"shape": [6], "dtype": "float32"}

@@ -144,11 +144,15 @@ def test_demos_of_another_scripted_expert_warn_with_its_settings(demos, recwarn,
     cfg = smoke(demos)
     prepare_demos(cfg, build_env(cfg))
     assert not [w for w in recwarn if "another scripted expert" in str(w.message)]
-    # a recording that left the expert's settings at their defaults matches them
+    # a dataset whose meta kept only epsilon (as recordings did before the defaults were
+    # stored too) matches the expert's defaults
     plain = tmp_path / "plain"
     record_scripted(plain, 1, seed=0, epsilon=cfg.demos.expert.epsilon, clearance_um=50.0,
                     task={"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}},
                     progress=False)
+    meta = json.loads((plain / "meta.json").read_text())
+    meta["recorder"]["settings"] = {"epsilon": cfg.demos.expert.epsilon}
+    (plain / "meta.json").write_text(json.dumps(meta))
     cfg_plain = smoke(demos, f"demos.path={plain}", "n_demos=1")
     prepare_demos(cfg_plain, build_env(cfg_plain))
     assert not [w for w in recwarn if "another scripted expert" in str(w.message)]

@@ -132,7 +132,8 @@ def record_scripted(path, n_episodes: int = DEFAULT_N_EPISODES, *, seed: int = 0
     settings = dict(expert or {})
     settings.pop("_target_", None)
     settings["epsilon"] = epsilon
-    ScriptedExpert(**settings)  # validate before anything is written
+    # validated before anything is written; stored whole, defaults included
+    settings = dict(ScriptedExpert(**settings).settings)
     store = DemoStore.create(
         path, clearance_um=config.geometry.clearance_um, source="scripted",
         control_timestep_s=config.episode.control_timestep_s, task=config.to_dict(), seed=seed,
