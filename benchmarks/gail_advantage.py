@@ -24,9 +24,9 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.objectives.value import GAE
 
+from peg_torchrl.artifacts.checkpoint import load_checkpoint
 from peg_torchrl.envs.actions import ACTION_WIGGLES, PegAction
 from peg_torchrl.evaluation.metrics import JAM_PROGRESS_MM, JAM_WINDOW_S
-from peg_torchrl.trainers.checkpoint import load_checkpoint
 from peg_torchrl.trainers.common import (
     build_env,
     build_networks,

@@ -5,7 +5,7 @@ process), in real time (100 Hz, the 30 ms watchdog):
    commands (the controller simulates one 10 ms period, 40 substeps, before it replies):
    p50/p99/max, and the achieved loop rate and send jitter of the RUN loop;
 2. under 0, 5, 20 and 50 % loss (each packet dropped with that probability, both
-   directions, by :class:`~peg_torchrl.envs.hardware.proxy.FaultProxy`): episodes of the
+   directions, by :class:`~peg_torchrl.robot.proxy.FaultProxy`): episodes of the
    scripted expert completed, safe-stops, the largest commanded downward force (as sent,
    and as the controller reports applying it) against the safety limit;
 3. link cut: time from the cut to the PC's safe-stop, over random cut times;
@@ -42,10 +42,11 @@ import numpy as np
 import torch
 
 from peg_torchrl.envs import ScriptedExpert
-from peg_torchrl.envs.hardware import FaultConfig, FaultProxy, LinkLost, make_hardware_env
-from peg_torchrl.envs.hardware.link import ControllerLink, LinkConfig
-from peg_torchrl.envs.hardware.machine import cpu_steal_s
-from peg_torchrl.envs.hardware.protocol import Mode
+from peg_torchrl.envs.hardware import make_hardware_env
+from peg_torchrl.robot import FaultConfig, FaultProxy, LinkLost
+from peg_torchrl.robot.link import ControllerLink, LinkConfig
+from peg_torchrl.robot.machine import cpu_steal_s
+from peg_torchrl.robot.protocol import Mode
 
 TASK_ARGS = ["clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5"]
 TASK = dict(clearance_um=50.0, task={"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}})

@@ -12,8 +12,6 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from peg_torchrl.conf_schema import register
-from peg_torchrl.evaluation.policies import BASELINES as POLICIES  # noqa: F401
-from peg_torchrl.evaluation.policies import ConstantActionPolicy, make_policy  # noqa: F401
 
 register()
 
@@ -80,7 +78,8 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
     and the plot into ``run_dir``. Returns the summary."""
     from hydra.utils import to_absolute_path
 
-    from peg_torchrl.data import read_demos, record_scripted
+    from peg_torchrl.collection import record_scripted
+    from peg_torchrl.data import read_demos
     from peg_torchrl.data.plot import plot_episode
 
     source = cfg.demos.source
@@ -103,7 +102,7 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
                                   expert=expert, only_success=cfg.demos.only_success,
                                   max_attempts=cfg.demos.max_attempts, label=cfg.demos.label, **env_kwargs)
     elif cfg.n_episodes > 0:
-        from peg_torchrl.data.teleop import run_teleop
+        from peg_torchrl.collection.teleop import run_teleop
 
         mapping = instantiate(cfg.demos.mapping)
         labeller = instantiate(cfg.demos.labeller,

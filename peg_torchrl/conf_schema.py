@@ -12,9 +12,9 @@ from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
 
-from peg_torchrl.envs.config import TaskConfig
-from peg_torchrl.envs.hardware.config import LinkConfig, SafetyConfig
+from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
 from peg_torchrl.envs.transforms import DEFAULT_EPS, DEFAULT_HISTORY, DEFAULT_WINDOW
+from peg_torchrl.robot.config import LinkConfig, SafetyConfig
 
 
 @dataclass
@@ -23,7 +23,7 @@ class SimEnvConfig:
 
     _target_: str = "peg_torchrl.envs.make_env"
     clearance_um: Optional[float] = None
-    task: TaskConfig = field(default_factory=TaskConfig)
+    task: SimTaskConfig = field(default_factory=SimTaskConfig)
     num_envs: Optional[int] = None
     window: int = DEFAULT_WINDOW
     eps: float = DEFAULT_EPS
@@ -214,7 +214,7 @@ class BCLossConfig:
 class CommandMappingConfig:
     """Teleop device axes -> wrench: :class:`peg_torchrl.data.teleop.CommandMapping` (N, N·m)."""
 
-    _target_: str = "peg_torchrl.data.teleop.CommandMapping"
+    _target_: str = "peg_torchrl.collection.teleop.CommandMapping"
     down_force_n: float = 10.0
     lift_force_n: float = 13.0
     lateral_force_n: float = 5.0
@@ -227,7 +227,7 @@ class CommandMappingConfig:
 class LabellerConfig:
     """Wrench command -> one of the 4 actions: :class:`peg_torchrl.data.WrenchLabeller`."""
 
-    _target_: str = "peg_torchrl.data.WrenchLabeller"
+    _target_: str = "peg_torchrl.collection.WrenchLabeller"
     push_threshold_n: float = 2.0
     wiggle_force_threshold_n: float = 0.5
     wiggle_torque_threshold_nm: float = 0.005
@@ -293,7 +293,7 @@ class KeyboardDeviceConfig:
     """``device=keyboard``: :class:`peg_torchrl.data.devices.KeyboardDevice` (``step``: a
     fraction of full scale per press; ``return_time_s``: s, ``null`` keeps axes put)."""
 
-    _target_: str = "peg_torchrl.data.devices.KeyboardDevice"
+    _target_: str = "peg_torchrl.collection.devices.KeyboardDevice"
     step: float = 0.5
     return_time_s: Optional[float] = 0.3
     bindings: KeyBindingsConfig = field(default_factory=KeyBindingsConfig)
@@ -303,7 +303,7 @@ class KeyboardDeviceConfig:
 class SpaceMouseDeviceConfig:
     """``device=spacemouse``: :class:`peg_torchrl.data.devices.SpaceMouseDevice`."""
 
-    _target_: str = "peg_torchrl.data.devices.SpaceMouseDevice"
+    _target_: str = "peg_torchrl.collection.devices.SpaceMouseDevice"
     device: Optional[str] = None
     device_index: int = 0
     axis_signs: list[float] = field(default_factory=lambda: [1.0] * 6)
@@ -316,7 +316,7 @@ class ReplayDeviceConfig:
     """``device=replay``: replays the commands of episode ``episode`` of dataset ``path``
     (converted to axes with ``demos.mapping``)."""
 
-    _target_: str = "peg_torchrl.data.devices.ReplayDevice.from_dataset"
+    _target_: str = "peg_torchrl.collection.devices.ReplayDevice.from_dataset"
     path: str = "???"
     episode: int = 0
 
@@ -343,10 +343,11 @@ class CollectConfig:
 class HardwareEnvConfig:
     """``env=hardware``: the robot behind the YRC1000 UDP link, or ``peg-robot-emulator``
     (:func:`peg_torchrl.envs.hardware.make_hardware_env`; docs/hardware.md). ``host``/``port``:
-    the controller (loopback by default: the emulator); ``task``: actions, start
-    distribution, episode rules and control period as ``env=sim``; ``link``:
-    :class:`~peg_torchrl.envs.hardware.config.LinkConfig`; ``safety``:
-    :class:`~peg_torchrl.envs.hardware.config.SafetyConfig`. One robot: ``num_envs`` is
+    the controller (loopback by default: the emulator); ``task``: the task contract
+    (geometry, actions, start distribution, episode rules and control period, as
+    ``env=sim`` without its simulator groups ``contact`` and ``controller``); ``link``:
+    :class:`~peg_torchrl.robot.config.LinkConfig`; ``safety``:
+    :class:`~peg_torchrl.robot.config.SafetyConfig`. One robot: ``num_envs`` is
     ``null`` or 1."""
 
     _target_: str = "peg_torchrl.envs.hardware.make_hardware_env"

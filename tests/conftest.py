@@ -14,8 +14,8 @@ def retry_on_load(attempts: int = 3):
     def decorate(test):
         @functools.wraps(test)
         def wrapper(*args, **kwargs):
-            from peg_torchrl.envs.hardware.link import LinkLost
-            from peg_torchrl.envs.hardware.machine import cpu_steal_s
+            from peg_torchrl.robot.link import LinkLost
+            from peg_torchrl.robot.machine import cpu_steal_s
 
             for attempt in range(1, attempts + 1):
                 steal = cpu_steal_s()

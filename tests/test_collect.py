@@ -12,18 +12,16 @@ from hydra.utils import instantiate
 from omegaconf.errors import ConfigKeyError, ValidationError
 
 from peg_torchrl.cli import collect
-from peg_torchrl.conf_schema import register
-from peg_torchrl.data import (
+from peg_torchrl.collection import (
     CommandMapping,
-    DemoDataError,
     KeyboardDevice,
     SpaceMouseDevice,
     WrenchLabeller,
-    plot_episode,
-    read_demos,
     record_scripted,
 )
-from peg_torchrl.data.devices import DEFAULT_BINDINGS
+from peg_torchrl.collection.devices import DEFAULT_BINDINGS
+from peg_torchrl.conf_schema import register
+from peg_torchrl.data import DemoDataError, plot_episode, read_demos
 from peg_torchrl.data.plot import main as plot_main
 
 register()

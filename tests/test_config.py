@@ -1,9 +1,10 @@
-"""Bad geometry and physics values fail at construction with the field, value and range."""
+"""Bad geometry and physics values of the simulated task (``SimTaskConfig``) fail at
+construction with the field, value and range."""
 
 import pytest
 
 from peg_torchrl.envs import load
-from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.config import SimTaskConfig as TaskConfig
 
 
 @pytest.mark.parametrize(

@@ -7,8 +7,8 @@ import types
 import numpy as np
 import pytest
 
-from peg_torchrl.data import WrenchLabeller, action_index
-from peg_torchrl.data.devices import (
+from peg_torchrl.collection import WrenchLabeller, action_index
+from peg_torchrl.collection.devices import (
     DEFAULT_BINDINGS,
     GLFW_KEYS,
     KeyboardDevice,
@@ -16,7 +16,7 @@ from peg_torchrl.data.devices import (
     SpaceMouseDevice,
     key_code,
 )
-from peg_torchrl.data.teleop import CommandMapping, RatePacer
+from peg_torchrl.collection.teleop import CommandMapping, RatePacer
 from peg_torchrl.envs import PegAction, WrenchMapping
 from peg_torchrl.envs.config import ActionConfig
 

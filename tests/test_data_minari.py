@@ -3,7 +3,8 @@
 import pytest
 import torch
 
-from peg_torchrl.data import export_minari, import_minari, read_demos, record_scripted
+from peg_torchrl.collection import record_scripted
+from peg_torchrl.data import export_minari, import_minari, read_demos
 from peg_torchrl.data.layout import OBSERVATION_FIELDS
 
 minari = pytest.importorskip("minari")

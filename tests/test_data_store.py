@@ -16,16 +16,13 @@ import numpy as np
 import pytest
 import torch
 
+from peg_torchrl.collection import demo_steps, ensure_demos, record_scripted, recording_env
 from peg_torchrl.data import (
     SCHEMA_VERSION,
     DemoDataError,
     DemoStore,
-    demo_steps,
-    ensure_demos,
     load_demos,
     read_demos,
-    record_scripted,
-    recording_env,
 )
 from peg_torchrl.data.layout import FIELDS
 from peg_torchrl.envs import ScriptedExpert, make_env
@@ -399,7 +396,8 @@ def test_ensure_demos_from_two_processes_at_once_records_one_dataset(tmp_path):
     target = tmp_path / "shared"
     script = textwrap.dedent(f"""
         import sys
-        from peg_torchrl.data import ensure_demos, read_demos
+        from peg_torchrl.collection import ensure_demos
+        from peg_torchrl.data import read_demos
         ensure_demos({str(target)!r}, n_episodes=2, seed=0, progress=False, **{TASK!r})
         print(read_demos({str(target)!r}).n_episodes)
     """)

@@ -12,15 +12,14 @@ import numpy as np
 import pytest
 import torch
 
-from peg_torchrl.data import (
+from peg_torchrl.collection import (
     CommandMapping,
-    DemoStore,
     ReplayDevice,
     TeleopSession,
     WrenchLabeller,
-    read_demos,
     run_teleop,
 )
+from peg_torchrl.data import DemoStore, read_demos
 from peg_torchrl.envs import make_env
 
 TASK = dict(clearance_um=50.0, hole_depth_mm=3.0)
@@ -120,7 +119,8 @@ def test_teleop_needs_an_unbatched_wrench_env(tmp_path):
 VIEWER_CHILD = textwrap.dedent("""
     import sys
     import numpy as np
-    from peg_torchrl.data import KeyboardDevice, ReplayDevice, read_demos, run_teleop
+    from peg_torchrl.collection import KeyboardDevice, ReplayDevice, run_teleop
+    from peg_torchrl.data import read_demos
 
     path, kind = sys.argv[1], sys.argv[2]
     if kind == "replay":

@@ -14,11 +14,11 @@ import pytest
 from hydra import compose, initialize_config_module
 
 from peg_torchrl.cli import collect
+from peg_torchrl.collection import record_scripted
 from peg_torchrl.conf_schema import register
-from peg_torchrl.data import read_demos, record_scripted
+from peg_torchrl.data import read_demos
+from peg_torchrl.emulator import EmulatorConfig, RobotEmulator, parse_args
 from peg_torchrl.envs.config import TaskConfig
-from peg_torchrl.envs.hardware import RobotEmulator
-from peg_torchrl.envs.hardware.emulator import EmulatorConfig, parse_args
 
 register()
 BIN = Path(sys.executable).parent
@@ -92,14 +92,14 @@ def test_emulator_parses_hydra_style_overrides_and_does_not_import_torch():
     assert task.geometry.clearance_um == 25.0 and task.contact.friction == 0.1
     with pytest.raises(ValueError, match="task.nope"):
         parse_args(["task.nope=1"])
-    code = ("import sys; from peg_torchrl.envs.hardware.emulator import RobotEmulator, EmulatorConfig; "
+    code = ("import sys; from peg_torchrl.emulator import RobotEmulator, EmulatorConfig; "
             "e = RobotEmulator(config=EmulatorConfig(port=0)); "
             "assert 'torch' not in sys.modules, 'torch imported'; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
                          env={**os.environ, "MUJOCO_GL": "egl"})
     assert out.returncode == 0 and "ok" in out.stdout, out.stderr[-2000:]
-    code = ("import sys; import peg_torchrl.envs.hardware.link, peg_torchrl.envs.hardware.safety, "
-            "peg_torchrl.envs.hardware.proxy; "
+    code = ("import sys; import peg_torchrl.robot.link, peg_torchrl.robot.safety, "
+            "peg_torchrl.robot.proxy; "
             "bad = [m for m in ('torch', 'mujoco', 'dm_control') if m in sys.modules]; "
             "assert not bad, bad; print('ok')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

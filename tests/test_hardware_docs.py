@@ -11,8 +11,8 @@ import torch
 from hydra import compose, initialize_config_module
 
 from peg_torchrl.conf_schema import register
-from peg_torchrl.envs.hardware.emulator import parse_args
-from peg_torchrl.envs.hardware.protocol import (
+from peg_torchrl.emulator import parse_args
+from peg_torchrl.robot.protocol import (
     Command,
     ControllerState,
     Mode,
@@ -58,7 +58,7 @@ def test_python_example_runs_against_the_emulator():
     assert code.count("port=10040, task=task)") == 1, code
     code = code.replace("port=10040, task=task)", f"port={port}, task=task, link={LOOSE_LINK!r})")
     namespace = {}
-    exec(compile("from peg_torchrl.envs.hardware.emulator import EmulatorConfig\n" + code,
+    exec(compile("from peg_torchrl.emulator import EmulatorConfig\n" + code,
                  "hardware.md example", "exec"), namespace)
     td = namespace["td"]
     assert bool(td["next", "done"][-1]) and td.shape[0] < 300

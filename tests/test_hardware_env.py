@@ -13,19 +13,12 @@ import torch
 from conftest import retry_on_load
 from torchrl.envs.utils import check_env_specs
 
+from peg_torchrl.emulator import EmulatorConfig, RobotEmulator
 from peg_torchrl.envs import ScriptedExpert, make_env
 from peg_torchrl.envs.config import TaskConfig
-from peg_torchrl.envs.hardware import (
-    ControllerRefused,
-    FaultConfig,
-    FaultProxy,
-    HardwareEnv,
-    LinkLost,
-    RobotEmulator,
-    make_hardware_env,
-)
-from peg_torchrl.envs.hardware.emulator import EmulatorConfig
-from peg_torchrl.envs.hardware.protocol import Command, ControllerState, Mode, encode_command
+from peg_torchrl.envs.hardware import HardwareEnv, make_hardware_env
+from peg_torchrl.robot import ControllerRefused, FaultConfig, FaultProxy, LinkLost
+from peg_torchrl.robot.protocol import Command, ControllerState, Mode, encode_command
 
 torch.set_num_threads(1)
 
@@ -355,7 +348,7 @@ def test_one_robot_only_and_bad_link_settings():
         make_hardware_env(0, host="127.0.0.1", port=10040, num_envs=4)
     with pytest.raises(ValueError, match="link.watchdog_periods=0"):
         make_hardware_env(0, host="127.0.0.1", port=10040, link={"watchdog_periods": 0})
-    with pytest.raises(ValueError, match="unexpected keyword argument 'watchdog'"):
+    with pytest.raises(ValueError, match=r"unknown field\(s\) \['watchdog'\] in link"):
         make_hardware_env(0, host="127.0.0.1", port=10040, link={"watchdog": 3})
     assert isinstance(make_hardware_env(0, host="127.0.0.1", port=10040, transforms=False), HardwareEnv)
 

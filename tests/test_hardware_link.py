@@ -10,9 +10,9 @@ import time
 import pytest
 from conftest import retry_on_load
 
-from peg_torchrl.envs.hardware.config import LinkConfig
-from peg_torchrl.envs.hardware.link import ControllerLink, ControllerRefused, ControllerUnreachable, LinkLost
-from peg_torchrl.envs.hardware.protocol import (
+from peg_torchrl.robot.config import LinkConfig
+from peg_torchrl.robot.link import ControllerLink, ControllerRefused, ControllerUnreachable, LinkLost
+from peg_torchrl.robot.protocol import (
     ControllerState,
     Mode,
     PacketType,
@@ -184,7 +184,7 @@ def test_watchdog_sends_safe_stop_and_raises_link_lost():
 def test_link_lost_names_cpu_steal_time_of_the_machine(monkeypatch, stolen_s):
     # A host that deschedules this (virtual) machine stalls loop and emulator alike: the
     # LinkLost message says so when the steal time grew around the loss, and only then.
-    from peg_torchrl.envs.hardware import link as link_module
+    from peg_torchrl.robot import link as link_module
 
     steal = [100.0]
     monkeypatch.setattr(link_module, "cpu_steal_s", lambda: steal[0])
@@ -204,7 +204,7 @@ def test_link_lost_names_cpu_steal_time_of_the_machine(monkeypatch, stolen_s):
 
 
 def test_cpu_steal_time_reads_on_linux():
-    from peg_torchrl.envs.hardware.machine import cpu_steal_s
+    from peg_torchrl.robot.machine import cpu_steal_s
 
     value = cpu_steal_s()
     if sys.platform.startswith("linux"):

@@ -8,8 +8,8 @@ import zlib
 
 import pytest
 
-from peg_torchrl.envs.hardware.config import LinkConfig, SafetyConfig
-from peg_torchrl.envs.hardware.protocol import (
+from peg_torchrl.robot.config import LinkConfig, SafetyConfig
+from peg_torchrl.robot.protocol import (
     COMMAND_SIZE,
     STATE_SIZE,
     ZERO6,
@@ -25,7 +25,7 @@ from peg_torchrl.envs.hardware.protocol import (
     encode_command,
     encode_state,
 )
-from peg_torchrl.envs.hardware.safety import SafetyFilter, SafetyStop
+from peg_torchrl.robot.safety import SafetyFilter, SafetyStop
 
 # The golden packets of docs/protocol.md.
 GOLDEN_RUN = bytes.fromhex(

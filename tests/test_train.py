@@ -13,8 +13,10 @@ from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ConfigKeyError, ValidationError
 
 import peg_torchrl
+from peg_torchrl.artifacts.checkpoint import list_checkpoints, save_checkpoint
+from peg_torchrl.collection import record_scripted
 from peg_torchrl.conf_schema import register
-from peg_torchrl.data import DemoDataError, record_scripted
+from peg_torchrl.data import DemoDataError
 from peg_torchrl.trainers import (
     CheckpointError,
     ConfigError,
@@ -27,7 +29,6 @@ from peg_torchrl.trainers import (
     train,
 )
 from peg_torchrl.trainers import run as run_module
-from peg_torchrl.trainers.checkpoint import list_checkpoints, save_checkpoint
 from peg_torchrl.trainers.common import build_networks, seed_everything
 from peg_torchrl.trainers.run import prepare_demos
 

@@ -8,8 +8,8 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
+from peg_torchrl.collection import record_scripted
 from peg_torchrl.conf_schema import register
-from peg_torchrl.data import record_scripted
 from peg_torchrl.trainers import train
 from peg_torchrl.trainers.logging import make_logger
 

@@ -10,9 +10,9 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_module
 
+from peg_torchrl.artifacts.checkpoint import list_checkpoints
 from peg_torchrl.conf_schema import register
 from peg_torchrl.trainers import load_checkpoint, train
-from peg_torchrl.trainers.checkpoint import list_checkpoints
 
 register()
 torch.set_num_threads(1)

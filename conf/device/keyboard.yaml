@@ -1,4 +1,4 @@
-# Keys in MuJoCo's viewer. Defaults (peg_torchrl.data.devices.DEFAULT_BINDINGS):
+# Keys in MuJoCo's viewer. Defaults (peg_torchrl.collection.devices.DEFAULT_BINDINGS):
 #   Left/Right, Down/Up: lateral force x, y   Delete/Insert, End/Home: roll, pitch torque
 #   7: downward force off/on   6: centre      Enter: start / save   8: discard   9: quit
 # Rebind with e.g. device.bindings.discard=F12 device.bindings.quit=null

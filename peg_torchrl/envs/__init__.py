@@ -1,10 +1,11 @@
-"""The simulated peg-in-hole task: dm_control ``load``, the TorchRL ``make_env``, the
-input transforms and the scripted expert; :mod:`peg_torchrl.envs.hardware` is the robot
-behind the UDP link.
+"""The peg-in-hole task: its contract (:mod:`~peg_torchrl.envs.contract`: episode rules,
+observations, seed streams; :mod:`~peg_torchrl.envs.config`: :class:`TaskConfig` and the
+simulator's :class:`SimTaskConfig`), the dm_control ``load``, the TorchRL ``make_env``,
+the input transforms and the scripted expert; :mod:`peg_torchrl.envs.hardware` is the
+same task on the robot behind the UDP link (:mod:`peg_torchrl.robot`).
 
-Names are imported on first use (PEP 562), so a process that needs only part of the
-package (the controller emulator: MuJoCo without torch; the hardware link: neither) does
-not pay for the rest.
+Names are imported on first use (PEP 562) for import cost, not to break a cycle: the
+controller emulator imports the dm_control task from here and needs MuJoCo but not torch.
 """
 
 from __future__ import annotations
@@ -22,7 +23,11 @@ _EXPORTS = {
     "EpisodeConfig": "config",
     "GeometryConfig": "config",
     "StartConfig": "config",
+    "SimTaskConfig": "config",
     "TaskConfig": "config",
+    "EpisodeRules": "contract",
+    "RAW_KEYS": "contract",
+    "RAW_OBS_SHAPES": "contract",
     "ScriptedExpert": "expert",
     "ScriptedExpertModule": "expert",
     "PegInHolePhysics": "physics",
@@ -31,7 +36,7 @@ _EXPORTS = {
     "make_physics": "task",
     "PegInHoleEnv": "torchrl_env",
     "make_env": "torchrl_env",
-    "make_transforms": "torchrl_env",
+    "make_transforms": "transforms",
     "PreviousAction": "transforms",
     "WindowNorm": "transforms",
     "action_history": "transforms",

@@ -1,4 +1,4 @@
-"""MJCF of the peg, its compliant wrist and the hole, generated from a :class:`TaskConfig`.
+"""MJCF of the peg, its compliant wrist and the hole, generated from a :class:`SimTaskConfig`.
 
 The hole is built from primitive boxes only (meshes collide as convex hulls and would
 fill the bore): four walls (square) or a polygon of tangent boxes (round), a chamfer of
@@ -18,7 +18,7 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.config import SimTaskConfig
 
 MM = 1e-3
 #: Joint names in actuator order: x, y, z slides then roll, pitch, yaw hinges.
@@ -26,7 +26,7 @@ JOINTS = ("slide_x", "slide_y", "slide_z", "hinge_x", "hinge_y", "hinge_z")
 HOLE_PREFIX = "hole_"
 
 
-def build_mjcf(config: TaskConfig) -> mjcf.RootElement:
+def build_mjcf(config: SimTaskConfig) -> mjcf.RootElement:
     """Return the MJCF model for ``config`` (not yet compiled)."""
     g, c = config.geometry, config.contact
     root = mjcf.RootElement(model="peg_in_hole")
@@ -84,7 +84,7 @@ def _box(parent, name, center_mm, half_mm, euler=None):
     parent.add("geom", **kwargs)
 
 
-def _add_square_hole(body, config: TaskConfig) -> None:
+def _add_square_hole(body, config: SimTaskConfig) -> None:
     g = config.geometry
     hw = 0.5 * g.hole_width_mm          # half width of the bore
     ch = g.chamfer_mm
@@ -141,7 +141,7 @@ def _slope_box(bore: float, ch: float, ledge_mm: float):
     return (rad, z), (half_len, thick), angle
 
 
-def _add_round_hole(body, config: TaskConfig) -> None:
+def _add_round_hole(body, config: SimTaskConfig) -> None:
     """Polygon of ``round_segments`` tangent boxes whose inscribed circle is the bore."""
     g = config.geometry
     r = 0.5 * g.hole_width_mm
@@ -188,7 +188,7 @@ def _quat_z_then_y(yaw: float, pitch: float) -> list[float]:
     return out.tolist()
 
 
-def _add_peg(root: mjcf.RootElement, config: TaskConfig) -> None:
+def _add_peg(root: mjcf.RootElement, config: SimTaskConfig) -> None:
     g, k = config.geometry, config.controller
     half_w = 0.5 * g.peg_width_mm * MM
     half_l = 0.5 * g.peg_length_mm * MM

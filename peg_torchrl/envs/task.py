@@ -10,12 +10,13 @@ from dm_control.rl import control
 from dm_control.suite import base
 
 from peg_torchrl.envs.actions import WrenchMapping
-from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.config import SimTaskConfig
+from peg_torchrl.envs.contract import EpisodeRules, raw_observation
 from peg_torchrl.envs.model import MM, build_mjcf
 from peg_torchrl.envs.physics import PegInHolePhysics
 
 
-def make_physics(config: TaskConfig) -> PegInHolePhysics:
+def make_physics(config: SimTaskConfig) -> PegInHolePhysics:
     """Compile the MJCF of ``config`` into a :class:`PegInHolePhysics`."""
     return PegInHolePhysics.from_xml_string(build_mjcf(config).to_xml_string())
 
@@ -32,15 +33,14 @@ class PegInsertion(base.Task):
     After an episode, :attr:`insertion_time_s` is the time to success (``None`` if none).
     """
 
-    def __init__(self, config: TaskConfig, random=None):
+    def __init__(self, config: SimTaskConfig, random=None):
         self.config = config
+        self.rules = EpisodeRules(config)
         self.wrench_mapping = WrenchMapping(config.actions, config.episode.control_timestep_s)
-        g, e = config.geometry, config.episode
-        self._success_depth_mm = g.hole_depth_mm - e.success_tolerance_mm
-        self._step_reward = -e.time_cost_per_s * e.control_timestep_s
-        self._dt = e.control_timestep_s
         self.success = False
         self.physics_error = False
+        self.terminated = False
+        self.truncated = False
         self.penetration_um = 0.0
         self.insertion_time_s: Optional[float] = None
         self.start_pose: Optional[np.ndarray] = None
@@ -74,6 +74,8 @@ class PegInsertion(base.Task):
         self.start_pose = physics.peg_pose()
         self.success = False
         self.physics_error = False
+        self.terminated = False
+        self.truncated = False
         self.penetration_um = 0.0
         self.insertion_time_s = None
         self._steps = 0
@@ -82,47 +84,40 @@ class PegInsertion(base.Task):
         physics.set_wrench_command(self.wrench_mapping(action, self.random))
 
     def after_step(self, physics: PegInHolePhysics) -> None:
+        rules = self.rules
         self._steps += 1
         self.penetration_um = physics.max_penetration_um()
-        failed = physics.solver_failed()
-        self.physics_error = failed or self.penetration_um > self.config.episode.max_penetration_um
-        self.success = (
-            not self.physics_error
-            and physics.insertion_depth_mm() >= self._success_depth_mm
-        )
+        self.physics_error = rules.failed(physics.solver_failed(), self.penetration_um)
+        self.success = rules.succeeded(physics.insertion_depth_mm(), self.physics_error)
+        self.terminated, self.truncated = rules.end(self._steps, self.success, self.physics_error)
         if self.success:
-            self.insertion_time_s = self._steps * self._dt
+            self.insertion_time_s = rules.insertion_time_s(self._steps)
 
     # --- dm_control interface ---------------------------------------------------------
     def action_spec(self, physics):
         return self.wrench_mapping.action_spec()
 
     def get_observation(self, physics: PegInHolePhysics) -> collections.OrderedDict:
-        obs = collections.OrderedDict()
-        obs["pose"] = physics.peg_pose()
-        obs["wrench"] = physics.wrist_wrench()
-        obs["depth"] = np.array([physics.insertion_depth_mm()])
-        obs["commanded_wrench"] = physics.wrench_command()
-        obs["penetration_um"] = np.array([self.penetration_um])
-        obs["physics_error"] = np.array([1.0 if self.physics_error else 0.0])
-        return obs
+        return raw_observation(physics.peg_pose(), physics.wrist_wrench(), physics.wrench_command(),
+                               self.penetration_um, self.physics_error)
 
     def get_reward(self, physics) -> float:
-        return self._step_reward + (self.config.episode.success_bonus if self.success else 0.0)
+        return self.rules.reward(self.success)
 
     def get_termination(self, physics) -> Optional[float]:
-        if self.success:
+        """dm_control's discount at the episode's end: 0 terminated, 1 truncated (the time
+        limit is the contract's, :meth:`EpisodeRules.end`)."""
+        if self.terminated:
             return 0.0
-        if self.physics_error:
+        if self.truncated:
             return 1.0
         return None
-
 
 def load(
     clearance_um: Optional[float] = None,
     seed: Optional[int] = None,
     *,
-    config: Optional[TaskConfig] = None,
+    config: Optional[SimTaskConfig] = None,
     environment_kwargs: Optional[dict] = None,
     **overrides: Any,
 ) -> control.Environment:
@@ -132,10 +127,10 @@ def load(
         clearance_um: hole width minus peg width, µm (presets 3, 6, 10, 25, 50, 100);
             ``None`` keeps the config's value (6 µm by default).
         seed: seed of the task's RNG (start poses and wiggle torques).
-        config: a full :class:`TaskConfig`; ``overrides`` are applied on top of it.
+        config: a full :class:`SimTaskConfig`; ``overrides`` are applied on top of it.
         environment_kwargs: extra arguments of ``control.Environment``.
         **overrides: group mappings (``contact={"friction": 0.2}``) or unique field names
-            (``friction=0.2``, ``tilt_range_deg=1.0``) of :class:`TaskConfig`.
+            (``friction=0.2``, ``tilt_range_deg=1.0``) of :class:`SimTaskConfig`.
 
     Example:
         >>> env = load(clearance_um=50.0, seed=0)
@@ -145,7 +140,7 @@ def load(
     """
     if clearance_um is not None:
         overrides["clearance_um"] = clearance_um
-    config = TaskConfig.from_overrides(base=config, **overrides)
+    config = SimTaskConfig.from_overrides(base=config, **overrides)
     physics = make_physics(config)
     task = PegInsertion(config, random=seed)
     # legacy_step=False: one mj_step(n) per control step. Observations (poses, contacts,
@@ -153,10 +148,5 @@ def load(
     # forward pass; the legacy mode's trailing mj_step1 would zero the F/T reading.
     kwargs = dict(legacy_step=False)
     kwargs.update(environment_kwargs or {})
-    return control.Environment(
-        physics,
-        task,
-        time_limit=config.episode.time_limit_s,
-        control_timestep=config.episode.control_timestep_s,
-        **kwargs,
-    )
+    # No dm_control time limit: the task ends the episode at the contract's limit.
+    return control.Environment(physics, task, control_timestep=config.episode.control_timestep_s, **kwargs)

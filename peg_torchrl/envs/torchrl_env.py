@@ -17,34 +17,22 @@ import numpy as np
 import torch
 from dm_control.rl import control
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
-from torchrl.envs import Compose, EnvBase, InitTracker, RewardSum, StepCounter, TransformedEnv
+from torchrl.envs import EnvBase
 
 from peg_torchrl.envs.actions import N_ACTIONS
-from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
+from peg_torchrl.envs.contract import RAW_OBS_SHAPES, seeded_rng, simulation_rngs
+from peg_torchrl.envs.factory import build_task_env
+from peg_torchrl.envs.specs import make_specs
 from peg_torchrl.envs.task import load
-from peg_torchrl.envs.transforms import (
-    DEFAULT_EPS,
-    DEFAULT_HISTORY,
-    DEFAULT_WINDOW,
-    action_history_steps,
-    windowed_layer_norm_steps,
-)
-
-#: Raw observation keys of the task (see :class:`~peg_torchrl.envs.task.PegInsertion`).
-RAW_KEYS = ("pose", "wrench", "depth", "commanded_wrench", "penetration_um", "physics_error")
-
-
-def _task_random(stream: np.random.SeedSequence) -> np.random.RandomState:
-    """The task RNG (start pose, wiggle torques) of one simulation, from its seed stream."""
-    return np.random.RandomState(np.random.MT19937(stream))
+from peg_torchrl.envs.transforms import DEFAULT_EPS, DEFAULT_HISTORY, DEFAULT_WINDOW
 
 
 class PegInHoleEnv(EnvBase):
     """Batched TorchRL env over dm_control peg-in-hole environments.
 
     Args:
-        config: the task parameters (:class:`TaskConfig`).
+        config: the simulated task (:class:`SimTaskConfig`).
         num_envs: ``None`` for an unbatched env (batch size ``[]``), else the number of
             independent simulations (batch size ``[num_envs]``).
         seed: seeds simulation ``i`` with an independent stream of ``SeedSequence(seed)``.
@@ -56,7 +44,7 @@ class PegInHoleEnv(EnvBase):
     time limit or on a physics error.
     """
 
-    def __init__(self, config: TaskConfig, num_envs: Optional[int] = None,
+    def __init__(self, config: SimTaskConfig, num_envs: Optional[int] = None,
                  seed: Optional[int] = None, device: str = "cpu"):
         if num_envs is not None and (not isinstance(num_envs, int) or num_envs < 1):
             raise ValueError(f"num_envs={num_envs!r} is invalid: expected None or an int >= 1")
@@ -66,35 +54,15 @@ class PegInHoleEnv(EnvBase):
         self._n = 1 if num_envs is None else num_envs
         self.dm_envs: list[control.Environment] = [load(config=config) for _ in range(self._n)]
         self._discrete = config.actions.mode == "discrete"
-        first = self.dm_envs[0].reset().observation
         self._slices, start = {}, 0
-        for key, value in first.items():
-            size = int(np.prod(np.shape(value)))
-            self._slices[key] = (slice(start, start + size), tuple(np.shape(value)))
+        for key, shape in RAW_OBS_SHAPES.items():
+            size = int(np.prod(shape))
+            self._slices[key] = (slice(start, start + size), shape)
             start += size
         self._obs = np.zeros((self._n, start), dtype=np.float32)
-        self._make_spec()
+        for name, spec in make_specs(config.actions, self.batch_size, self.device).items():
+            setattr(self, name, spec)
         self._set_seed(seed)
-
-    # --- specs --------------------------------------------------------------------
-    def _make_spec(self) -> None:
-        b, dev = self.batch_size, self.device
-        self.observation_spec = Composite(
-            {key: Unbounded((*b, *shape), dtype=torch.float32, device=dev)
-             for key, (_, shape) in self._slices.items()},
-            shape=b, device=dev,
-        )
-        if self._discrete:
-            self.action_spec = OneHot(N_ACTIONS, shape=(*b, N_ACTIONS), dtype=torch.int64,
-                                      device=dev)
-        else:
-            low = torch.tensor(self.dm_envs[0].action_spec().minimum, dtype=torch.float32)
-            self.action_spec = Bounded(low.expand(*b, 6), -low.expand(*b, 6),
-                                       shape=(*b, 6), dtype=torch.float32, device=dev)
-        self.reward_spec = Unbounded((*b, 1), dtype=torch.float32, device=dev)
-        done = Categorical(2, shape=(*b, 1), dtype=torch.bool, device=dev)
-        self.done_spec = Composite(done=done, terminated=done.clone(), truncated=done.clone(),
-                                   shape=b, device=dev)
 
     # --- access to the simulations --------------------------------------------------
     @property
@@ -104,9 +72,8 @@ class PegInHoleEnv(EnvBase):
 
     # --- EnvBase --------------------------------------------------------------------
     def _set_seed(self, seed: Optional[int]) -> None:
-        streams = np.random.SeedSequence(seed).spawn(self._n)
-        for env, stream in zip(self.dm_envs, streams):
-            env.task._random = _task_random(stream)
+        for env, rng in zip(self.dm_envs, simulation_rngs(seed, self._n)):
+            env.task._random = rng
 
     def seed_simulations(self, seeds: Sequence[int]) -> None:
         """Seed simulation ``i`` as an unbatched env seeded ``seeds[i]`` is seeded: after
@@ -116,8 +83,7 @@ class PegInHoleEnv(EnvBase):
         if len(seeds) != self._n:
             raise ValueError(f"seeds has {len(seeds)} entries: expected one per simulation ({self._n})")
         for env, seed in zip(self.dm_envs, seeds):
-            (stream,) = np.random.SeedSequence(seed).spawn(1)
-            env.task._random = _task_random(stream)
+            env.task._random = seeded_rng(seed)
 
     def _write_obs(self, i: int, observation: dict) -> None:
         row = self._obs[i]
@@ -167,8 +133,8 @@ class PegInHoleEnv(EnvBase):
             ts = env.step(actions[i])
             self._write_obs(i, ts.observation)
             reward[i] = ts.reward
-            if ts.last():
-                status[i, 0 if ts.discount == 0 else 1] = True
+            task = env.task
+            status[i] = task.terminated, task.truncated
         shape = (*self.batch_size, 1)
         terminated = torch.from_numpy(status[:, :1].copy()).reshape(shape)
         truncated = torch.from_numpy(status[:, 1:].copy()).reshape(shape)
@@ -180,32 +146,6 @@ class PegInHoleEnv(EnvBase):
             truncated=truncated,
         )
         return self._to_td(out)
-
-
-def make_transforms(
-    window: int = DEFAULT_WINDOW,
-    eps: float = DEFAULT_EPS,
-    history: int = DEFAULT_HISTORY,
-    obs_keys: Sequence[str] = ("pose", "wrench"),
-    discrete: bool = True,
-    offline: bool = False,
-) -> Compose:
-    """The transforms :func:`make_env` puts on the raw env.
-
-    Output keys: ``observation`` [window, D] (windowed LayerNorm of ``obs_keys``),
-    ``observation_raw`` [window, D], ``action_history`` [history, 4] (discrete actions
-    only), and online only ``step_count``, ``is_init``, ``episode_reward``.
-
-    ``offline=True`` returns the same windowing for a stored raw trajectory
-    (``[..., time]`` with ``("next", ...)`` entries and ``done`` flags): applied to a raw
-    rollout it reproduces what the env computed online, so demonstrations are stored raw.
-    """
-    transforms = [] if offline else [InitTracker(), StepCounter(), RewardSum()]
-    if discrete and history > 0:
-        transforms += action_history_steps(history, offline=offline)
-    transforms += windowed_layer_norm_steps(obs_keys, "observation", window, eps, offline=offline)
-    # One flat Compose: each nesting level costs ~30 µs per step call.
-    return Compose(*transforms)
 
 
 def make_env(
@@ -227,7 +167,8 @@ def make_env(
     Args:
         seed: seeds the task RNGs (start poses, wiggle torques).
         clearance_um: hole width minus peg width (µm); ``None`` keeps ``task``'s.
-        task: a :class:`TaskConfig` or a mapping of its groups (what Hydra passes).
+        task: a :class:`SimTaskConfig` (a plain :class:`TaskConfig` gets the default
+            simulator) or a mapping of its groups (what Hydra passes).
         num_envs: ``None`` (unbatched) or the number of simulations stepped together.
         window, eps: windowed LayerNorm length (steps) and epsilon.
         history: number of previous actions in ``action_history``.
@@ -241,16 +182,9 @@ def make_env(
         >>> td["observation"].shape, td["action_history"].shape
         (torch.Size([16, 12]), torch.Size([4, 4]))
     """
-    for key in obs_keys:
-        if key not in RAW_KEYS:
-            raise ValueError(f"obs_keys entry {key!r} is invalid: expected some of {RAW_KEYS}")
-    if not isinstance(task, TaskConfig):
-        task = TaskConfig.from_overrides(**dict(task or {}))
-    if clearance_um is not None:
-        overrides["clearance_um"] = clearance_um
-    config = TaskConfig.from_overrides(base=task, **overrides)
-    env = PegInHoleEnv(config, num_envs=num_envs, seed=seed, device=device)
-    if not transforms:
-        return env
-    discrete = config.actions.mode == "discrete"
-    return TransformedEnv(env, make_transforms(window, eps, history, obs_keys, discrete))
+    def make_raw(config: SimTaskConfig, device: str) -> PegInHoleEnv:
+        return PegInHoleEnv(config, num_envs=num_envs, seed=seed, device=device)
+
+    return build_task_env(make_raw, SimTaskConfig, clearance_um=clearance_um, task=task, window=window,
+                          eps=eps, history=history, obs_keys=obs_keys, transforms=transforms, device=device,
+                          **overrides)

@@ -19,7 +19,10 @@ from torchrl.envs.transforms import (
     CatFrames,
     CatTensors,
     Compose,
+    InitTracker,
     LastAction,
+    RewardSum,
+    StepCounter,
     Transform,
     UnsqueezeTransform,
 )
@@ -155,3 +158,29 @@ def action_history_steps(history=DEFAULT_HISTORY, action_key="action", out_key="
         UnsqueezeTransform(-2, in_keys=keys, out_keys=keys),
         CatFrames(N=history, dim=-2, in_keys=keys, out_keys=keys),
     ]
+
+
+def make_transforms(
+    window: int = DEFAULT_WINDOW,
+    eps: float = DEFAULT_EPS,
+    history: int = DEFAULT_HISTORY,
+    obs_keys: Sequence[str] = ("pose", "wrench"),
+    discrete: bool = True,
+    offline: bool = False,
+) -> Compose:
+    """The transforms :func:`~peg_torchrl.envs.make_env` (and the robot env) put on the raw env.
+
+    Output keys: ``observation`` [window, D] (windowed LayerNorm of ``obs_keys``),
+    ``observation_raw`` [window, D], ``action_history`` [history, 4] (discrete actions
+    only), and online only ``step_count``, ``is_init``, ``episode_reward``.
+
+    ``offline=True`` returns the same windowing for a stored raw trajectory
+    (``[..., time]`` with ``("next", ...)`` entries and ``done`` flags): applied to a raw
+    rollout it reproduces what the env computed online, so demonstrations are stored raw.
+    """
+    transforms = [] if offline else [InitTracker(), StepCounter(), RewardSum()]
+    if discrete and history > 0:
+        transforms += action_history_steps(history, offline=offline)
+    transforms += windowed_layer_norm_steps(obs_keys, "observation", window, eps, offline=offline)
+    # One flat Compose: each nesting level costs ~30 µs per step call.
+    return Compose(*transforms)

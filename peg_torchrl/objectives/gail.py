@@ -17,6 +17,15 @@ from torchrl.objectives.value import GAE
 from peg_torchrl.objectives.discriminator import DiscriminatorLoss
 from peg_torchrl.objectives.reward import DiscriminatorReward
 
+#: The ``ClipPPOLoss`` terms a PPO (generator) step minimises, summed in this order.
+PPO_LOSSES = ("loss_objective", "loss_critic", "loss_entropy")
+
+
+def total_ppo_loss(out: TensorDictBase) -> torch.Tensor:
+    """The sum of the :data:`PPO_LOSSES` terms of a ``ClipPPOLoss`` output (those it has):
+    what a PPO step, or GAIL's generator step, backpropagates."""
+    return sum(out.get(k) for k in PPO_LOSSES if k in out.keys())
+
 
 class GAIL(nn.Module):
     """Generative adversarial imitation learning (Ho & Ermon 2016) with a PPO generator.
@@ -75,7 +84,7 @@ class GAIL(nn.Module):
         ['advantage', 'value_target']
     """
 
-    GENERATOR_LOSSES = ("loss_objective", "loss_critic", "loss_entropy")
+    GENERATOR_LOSSES = PPO_LOSSES
     DISCRIMINATOR_LOSSES = ("loss_discriminator",)
 
     def __init__(
@@ -127,7 +136,8 @@ class GAIL(nn.Module):
         return self.advantage(self.reward(rollout))
 
     def generator_loss(self, batch: TensorDictBase) -> TensorDictBase:
-        """``ClipPPOLoss`` outputs on a relabelled batch, plus ``loss_generator``, their sum."""
+        """``ClipPPOLoss`` outputs on a relabelled batch, plus ``loss_generator``, their sum
+        (:func:`total_ppo_loss`)."""
         out = self.generator(batch)
-        out.set("loss_generator", sum(out.get(k) for k in self.GENERATOR_LOSSES if k in out.keys()))
+        out.set("loss_generator", total_ppo_loss(out))
         return out

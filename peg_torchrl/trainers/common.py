@@ -14,6 +14,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, set_exploration_type
 
+from peg_torchrl.envs.specs import unbatched_specs
 from peg_torchrl.evaluation import EpisodeResult, Summary
 from peg_torchrl.evaluation.metrics import evaluate_policy
 
@@ -23,14 +24,6 @@ LOGGERS = ("csv", "tensorboard", "wandb")
 
 class ConfigError(ValueError):
     """A config value that cannot be trained with (raised before any training)."""
-
-
-def make_hardware_env(seed: Optional[int] = None, **kwargs: Any) -> EnvBase:
-    """``env=hardware``: :func:`peg_torchrl.envs.hardware.make_hardware_env` (the robot, or
-    ``peg-robot-emulator``, behind the YRC1000 UDP link, with ``make_env``'s transforms)."""
-    from peg_torchrl.envs.hardware import make_hardware_env as factory
-
-    return factory(seed, **kwargs)
 
 
 def _check(ok: bool, name: str, value: Any, expected: str) -> None:
@@ -47,7 +40,7 @@ def validate_config(cfg: DictConfig) -> None:
     _check(cfg.threads >= 1, "threads", cfg.threads, ">= 1")
     _check(cfg.n_demos >= 1, "n_demos", cfg.n_demos, ">= 1 demonstration")
     if cfg.demos.source == "scripted":
-        from peg_torchrl.data.record import LABELS
+        from peg_torchrl.collection.record import LABELS
 
         _check(cfg.demos.label in LABELS, "demos.label", cfg.demos.label, f"one of {LABELS}")
     _check(cfg.eval.episodes >= 0, "eval.episodes", cfg.eval.episodes, ">= 0 (0: no evaluation)")
@@ -174,14 +167,6 @@ def build_networks(cfg: DictConfig, env: EnvBase) -> dict:
         nets["discriminator"] = instantiate(cfg.discriminator)(obs_spec, action_spec,
                                                                 absorbing=cfg.algo.loss.absorbing)
     return nets
-
-
-def unbatched_specs(env: EnvBase):
-    """``(observation_spec, action_spec)`` of one simulation of ``env``."""
-    obs_spec, action_spec = env.observation_spec, env.action_spec
-    for _ in env.batch_size:
-        obs_spec, action_spec = obs_spec[0], action_spec[0]
-    return obs_spec, action_spec
 
 
 # --- rollouts and evaluation -----------------------------------------------------------------

@@ -14,6 +14,7 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from peg_torchrl.objectives import total_ppo_loss
 from peg_torchrl.trainers.common import episode_seed, episode_stats, flatten_valid, rollout_episodes
 
 PPO_LOG_KEYS = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "clip_fraction", "kl_approx")
@@ -74,10 +75,9 @@ class PPOTrainer:
         with torch.no_grad():
             return self.advantage(rollout)
 
-    def ppo_update(self, batch: TensorDictBase, loss_fn=None, params=None) -> dict:
+    def ppo_update(self, batch: TensorDictBase) -> dict:
         """``ppo_epochs`` passes over ``batch`` ``[N]`` in minibatches; mean losses."""
-        loss_fn = loss_fn or self.loss
-        params = params if params is not None else list(self.loss.parameters())
+        params = list(self.loss.parameters())
         n = batch.batch_size[0]
         rb = TensorDictReplayBuffer(storage=TensorStorage(batch.clone()), sampler=SamplerWithoutReplacement(),
                                     writer=ImmutableDatasetWriter(),
@@ -85,9 +85,8 @@ class PPOTrainer:
         per_epoch = math.ceil(n / rb._batch_size)
         rows = []
         for _ in range(self.cfg.ppo_epochs * per_epoch):
-            out = loss_fn(rb.sample())
-            total = sum(out.get(k) for k in ("loss_objective", "loss_critic", "loss_entropy")
-                        if k in out.keys())
+            out = self.loss(rb.sample())
+            total = total_ppo_loss(out)
             self.optim.zero_grad()
             total.backward()
             torch.nn.utils.clip_grad_norm_(params, self.cfg.max_grad_norm)

@@ -15,13 +15,16 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from peg_torchrl import simulator_versions
-from peg_torchrl.trainers.checkpoint import (
+from peg_torchrl.artifacts.checkpoint import (
     CheckpointError,
     checkpoint_dir,
     find_checkpoint,
     load_checkpoint,
+    nested_differences,
     save_checkpoint,
 )
+from peg_torchrl.artifacts.policy import export_policy
+from peg_torchrl.envs.specs import unbatched_specs
 from peg_torchrl.trainers.common import (
     build_env,
     build_networks,
@@ -31,10 +34,8 @@ from peg_torchrl.trainers.common import (
     seed_everything,
     set_rng_state,
     task_config,
-    unbatched_specs,
     validate_config,
 )
-from peg_torchrl.trainers.export import export_policy
 from peg_torchrl.trainers.logging import (
     make_logger,
     moving_average,
@@ -48,7 +49,8 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
     """Record the default scripted demos into ``demos.path`` when it holds fewer than
     ``n_demos`` (scripted source only), then load them windowed by ``env``'s transforms.
     Errors (another clearance or control rate, no successful episode) name the dataset."""
-    from peg_torchrl.data import DemoDataError, ensure_demos, load_demos, read_demos
+    from peg_torchrl.collection import ensure_demos
+    from peg_torchrl.data import DemoDataError, load_demos, read_demos
     from peg_torchrl.envs import ScriptedExpert
 
     path = Path(cfg.demos.path)
@@ -80,7 +82,11 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
                           f"this run's demos.expert ({'; '.join(differ)}); record them again into "
                           "another demos.path (or delete the dataset) for this expert's demos",
                           stacklevel=2)
-    differ = task_differences(meta.get("task"), task_config(env).to_dict())
+    recorded, current = meta.get("task"), task_config(env).to_dict()
+    if recorded is not None:  # the task contract and, between two simulations, the simulator
+        shared = set(recorded) & set(current)
+        recorded, current = ({k: v for k, v in d.items() if k in shared} for d in (recorded, current))
+    differ = task_differences(recorded, current)
     if differ:
         warnings.warn(f"{path}: the demonstrations were recorded with other task settings than "
                       f"this run's env ({'; '.join(differ)}); record them again into another "
@@ -107,16 +113,7 @@ def task_differences(recorded: Optional[dict], current: dict, prefix: str = "") 
     dataset's recorded task config and the env's (nothing when none was recorded)."""
     if recorded is None:
         return []
-    out = []
-    for key in sorted(set(recorded) | set(current)):
-        a, b = recorded.get(key), current.get(key)
-        name = f"{prefix}{key}"
-        if isinstance(a, dict) and isinstance(b, dict):
-            out += task_differences(a, b, name + ".")
-        elif a != b and not (isinstance(a, (int, float)) and isinstance(b, (int, float))
-                             and abs(a - b) <= 1e-12 * max(abs(a), abs(b))):
-            out.append(f"{name}: {a!r} -> {b!r}")
-    return out
+    return nested_differences(recorded, current, prefix, rel_tol=1e-12)
 
 
 def _resolve_resume(cfg: DictConfig, user_overrides: Optional[list[str]]):

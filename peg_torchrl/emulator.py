@@ -37,9 +37,10 @@ from collections import Counter
 from dataclasses import dataclass, field, fields
 from typing import Optional
 
-from peg_torchrl.envs.config import TaskConfig
-from peg_torchrl.envs.hardware.config import check_host, check_port
-from peg_torchrl.envs.hardware.protocol import (
+from peg_torchrl.bounds import bounded, validate
+from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
+from peg_torchrl.robot.config import check_host, check_port
+from peg_torchrl.robot.protocol import (
     ZERO6,
     Command,
     ControllerState,
@@ -51,7 +52,7 @@ from peg_torchrl.envs.hardware.protocol import (
     decode,
     encode_state,
 )
-from peg_torchrl.envs.hardware.serving import Serving
+from peg_torchrl.robot.serving import Serving
 
 log = logging.getLogger("peg_torchrl.hardware.emulator")
 
@@ -74,22 +75,17 @@ class EmulatorConfig:
     host: str = "127.0.0.1"
     port: int = 10040
     peer_host: Optional[str] = "127.0.0.1"
-    watchdog_periods: int = 3
-    robot_max_force_n: float = 100.0
-    robot_max_torque_nm: float = 5.0
-    session_timeout_s: float = 2.0
+    watchdog_periods: int = bounded(3, ge=1, integer=True)
+    robot_max_force_n: float = bounded(100.0, gt=0, unit="N")
+    robot_max_torque_nm: float = bounded(5.0, gt=0, unit="N·m")
+    session_timeout_s: float = bounded(2.0, gt=0, unit="s")
 
     def __post_init__(self) -> None:
         check_host("host", self.host)
         check_port("port", self.port, allow_zero=True)
         if self.peer_host is not None:
             check_host("peer_host", self.peer_host)
-        if not (isinstance(self.watchdog_periods, int) and self.watchdog_periods >= 1):
-            raise ValueError(f"watchdog_periods={self.watchdog_periods!r} is invalid: "
-                             "expected an integer >= 1")
-        for name in ("robot_max_force_n", "robot_max_torque_nm", "session_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}={getattr(self, name)!r} is invalid: expected > 0")
+        validate(self)
 
 
 @dataclass
@@ -105,7 +101,8 @@ class RobotEmulator(Serving):
     """The emulated YRC1000 + MotoPlus program around the simulated task.
 
     Args:
-        task: the simulated task (its geometry, contacts, controller, control period).
+        task: the simulated task (:class:`SimTaskConfig`: geometry, contacts, controller, control
+            period); a plain :class:`TaskConfig` gets the default simulator.
         config: :class:`EmulatorConfig`.
 
     ``serve_forever()`` runs in the calling thread until :meth:`shutdown`; ``start()``
@@ -117,7 +114,9 @@ class RobotEmulator(Serving):
     def __init__(self, task: Optional[TaskConfig] = None, config: Optional[EmulatorConfig] = None):
         from peg_torchrl.envs.task import load
 
-        self.task_config = task or TaskConfig()
+        # a plain task contract is simulated with the default simulator settings
+        sim = task if isinstance(task, SimTaskConfig) else SimTaskConfig.from_overrides(base=task)
+        self.task_config = sim
         self.config = config or EmulatorConfig()
         self.env = load(config=self.task_config)
         self.physics = self.env.physics
@@ -354,7 +353,7 @@ class EmulatorAppConfig(EmulatorConfig):
     """
 
     clearance_um: Optional[float] = None
-    task: TaskConfig = field(default_factory=TaskConfig)
+    task: SimTaskConfig = field(default_factory=SimTaskConfig)
     duration_s: Optional[float] = None
     log_level: str = "INFO"
 
@@ -375,7 +374,7 @@ robot_max_force_n, robot_max_torque_nm, session_timeout_s, clearance_um, task.<g
 """
 
 
-def parse_args(argv: list[str]) -> tuple[TaskConfig, EmulatorConfig, EmulatorAppConfig]:
+def parse_args(argv: list[str]) -> tuple[SimTaskConfig, EmulatorConfig, EmulatorAppConfig]:
     """Hydra-style ``key=value`` overrides onto :class:`EmulatorAppConfig`."""
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
@@ -390,7 +389,7 @@ def parse_args(argv: list[str]) -> tuple[TaskConfig, EmulatorConfig, EmulatorApp
         raise ValueError(f"bad override: {e}") from None
     task = app.task
     if app.clearance_um is not None:
-        task = TaskConfig.from_overrides(base=task, clearance_um=app.clearance_um)
+        task = SimTaskConfig.from_overrides(base=task, clearance_um=app.clearance_um)
     emu = EmulatorConfig(**{f.name: getattr(app, f.name) for f in fields(EmulatorConfig)})
     return task, emu, app
 

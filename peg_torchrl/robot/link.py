@@ -31,9 +31,9 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Optional
 
-from peg_torchrl.envs.hardware.config import LinkConfig, check_host, check_port
-from peg_torchrl.envs.hardware.machine import cpu_steal_s
-from peg_torchrl.envs.hardware.protocol import (
+from peg_torchrl.robot.config import LinkConfig, check_host, check_port
+from peg_torchrl.robot.machine import cpu_steal_s
+from peg_torchrl.robot.protocol import (
     MAX_SEQ,
     ZERO6,
     Command,

@@ -4,7 +4,7 @@ It has the simulated env's observation, action, reward and done specs
 (:class:`~peg_torchrl.envs.torchrl_env.PegInHoleEnv`), so the same transforms, policies,
 ``peg-eval`` and ``peg-collect`` run on it unchanged. Per step: the action goes through
 the same :class:`~peg_torchrl.envs.actions.WrenchMapping` (wiggle torques from the env's
-seeded RNG), then :class:`~peg_torchrl.envs.hardware.safety.SafetyFilter`, then one
+seeded RNG), then :class:`~peg_torchrl.robot.safety.SafetyFilter`, then one
 ``RUN`` packet; the reply's state is the observation. Reset draws the start pose from the
 same RNG as the simulated task and sends ``RESET`` with it: the controller moves the peg
 there (the emulator places it). With the emulator on a perfect link, a seed gives the
@@ -21,50 +21,33 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Sequence
 from typing import Any, Optional
 
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, OneHot, Unbounded
-from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs import EnvBase
 
+from peg_torchrl.bounds import from_mapping
 from peg_torchrl.envs.actions import N_ACTIONS, WrenchMapping
 from peg_torchrl.envs.config import TaskConfig
-from peg_torchrl.envs.hardware.config import LinkConfig, SafetyConfig
-from peg_torchrl.envs.hardware.link import ControllerLink, ControllerRefused, LinkLost
-from peg_torchrl.envs.hardware.protocol import ControllerState, Mode, State, Status
-from peg_torchrl.envs.hardware.safety import SafetyFilter, SafetyStop
-from peg_torchrl.envs.transforms import DEFAULT_EPS, DEFAULT_HISTORY, DEFAULT_WINDOW
+from peg_torchrl.envs.contract import EpisodeRules, depth_mm, raw_observation, seeded_rng, wrench_bounds
+from peg_torchrl.envs.factory import build_task_env
+from peg_torchrl.envs.specs import make_specs
+from peg_torchrl.robot.config import LinkConfig, SafetyConfig
+from peg_torchrl.robot.link import ControllerLink, ControllerRefused, LinkLost
+from peg_torchrl.robot.protocol import ControllerState, Mode, State, Status
+from peg_torchrl.robot.safety import SafetyFilter, SafetyStop
 
 log = logging.getLogger("peg_torchrl.hardware.env")
-
-#: Raw observation keys and shapes, as the simulated env has them.
-OBS_SHAPES = {"pose": (6,), "wrench": (6,), "depth": (1,), "commanded_wrench": (6,),
-              "penetration_um": (1,), "physics_error": (1,)}
-
-
-def _build(cls, value, name: str):
-    if value is None:
-        return cls()
-    if isinstance(value, cls):
-        return value
-    if hasattr(value, "items"):
-        try:
-            return cls(**dict(value))
-        except TypeError as e:
-            raise ValueError(f"{name}={dict(value)!r} is invalid: {e}") from None
-    raise ValueError(f"{name}={value!r} is invalid: expected a {cls.__name__} or a mapping")
-
 
 class HardwareEnv(EnvBase):
     """The peg-in-hole task on the robot (or the emulator) through the UDP link.
 
     Args:
-        config: the task (:class:`TaskConfig`): actions, start distribution, episode rules,
-            hole depth (for success) and control period; the physics fields describe the
-            emulator, not the robot.
+        config: the task contract (:class:`TaskConfig`): actions, start distribution,
+            episode rules, hole depth (for success) and control period (a
+            :class:`SimTaskConfig` works too: its simulator part is not read).
         host, port: the controller (an IPv4 address).
         link: :class:`LinkConfig` (or a mapping); safety: :class:`SafetyConfig`.
         seed: seeds the start poses and wiggle torques (the simulated env's stream).
@@ -81,14 +64,11 @@ class HardwareEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([]))
         self.config = config
         dt = config.episode.control_timestep_s
-        self.link = ControllerLink(host, port, dt, _build(LinkConfig, link, "link"))
-        self.safety = SafetyFilter(_build(SafetyConfig, safety, "safety"), dt)
+        self.link = ControllerLink(host, port, dt, from_mapping(LinkConfig, link, "link"))
+        self.safety = SafetyFilter(from_mapping(SafetyConfig, safety, "safety"), dt)
         self.wrench_mapping = WrenchMapping(config.actions, dt)
         self._discrete = config.actions.mode == "discrete"
-        e = config.episode
-        self._step_limit = e.time_limit_s / dt  # the same float test as dm_control's Environment
-        self._step_reward = -e.time_cost_per_s * dt
-        self._success_depth_mm = config.geometry.hole_depth_mm - e.success_tolerance_mm
+        self.rules = EpisodeRules(config)
         self._steps = 0
         self._state: Optional[State] = None
         self._episode_open = False
@@ -96,30 +76,12 @@ class HardwareEnv(EnvBase):
         self.safety_stops: list[str] = []  #: messages of the PC's safety stops
         self.controller_faults = 0
         self.insertion_time_s: Optional[float] = None
-        self._make_spec()
+        for name, spec in make_specs(config.actions, self.batch_size, self.device).items():
+            setattr(self, name, spec)
         self._set_seed(seed)
 
-    # --- specs (as PegInHoleEnv, unbatched) ----------------------------------------
-    def _make_spec(self) -> None:
-        dev = self.device
-        self.observation_spec = Composite(
-            {k: Unbounded(shape, dtype=torch.float32, device=dev) for k, shape in OBS_SHAPES.items()},
-            shape=(), device=dev)
-        if self._discrete:
-            self.action_spec = OneHot(N_ACTIONS, shape=(N_ACTIONS,), dtype=torch.int64, device=dev)
-        else:
-            a = self.config.actions
-            f, t = a.max_force_n, a.max_torque_nm
-            low = torch.tensor([-f, -f, -f, -t, -t, -t], dtype=torch.float32)
-            self.action_spec = Bounded(low, -low, shape=(6,), dtype=torch.float32, device=dev)
-        self.reward_spec = Unbounded((1,), dtype=torch.float32, device=dev)
-        done = Categorical(2, shape=(1,), dtype=torch.bool, device=dev)
-        self.done_spec = Composite(done=done, terminated=done.clone(), truncated=done.clone(), shape=(),
-                                   device=dev)
-
     def _set_seed(self, seed: Optional[int]) -> None:
-        stream = np.random.SeedSequence(seed).spawn(1)[0]  # PegInHoleEnv's stream for one simulation
-        self._rng = np.random.RandomState(np.random.MT19937(stream))
+        self._rng = seeded_rng(seed)  # an unbatched simulated env's stream
 
     # --- link helpers --------------------------------------------------------------
     def _check_reply(self, st: State, what: str) -> None:
@@ -166,13 +128,8 @@ class HardwareEnv(EnvBase):
 
     def _td(self, st: State, commanded, penetration: float, physics_error: bool,
             extra: dict) -> TensorDictBase:
-        z = st.pose[2]
-        values = {
-            "pose": st.pose, "wrench": st.wrench, "depth": (max(0.0, -z),),
-            "commanded_wrench": tuple(float(v) for v in commanded), "penetration_um": (penetration,),
-            "physics_error": (1.0 if physics_error else 0.0,),
-        }
-        out = {k: torch.tensor(v, dtype=torch.float32) for k, v in values.items()}
+        obs = raw_observation(st.pose, st.wrench, commanded, penetration, physics_error)
+        out = {k: torch.tensor(v, dtype=torch.float32) for k, v in obs.items()}
         false = torch.zeros(1, dtype=torch.bool)
         out.update(done=extra.get("done", false), terminated=extra.get("terminated", false.clone()),
                    truncated=extra.get("truncated", false.clone()))
@@ -193,8 +150,7 @@ class HardwareEnv(EnvBase):
                                  "(nothing was sent to the robot)")
             return int(flat.argmax())
         w = a.double().reshape(-1).numpy()
-        f, t = self.config.actions.max_force_n, self.config.actions.max_torque_nm
-        bound = np.array([f, f, f, t, t, t])
+        bound = wrench_bounds(self.config.actions)
         if w.size != 6 or not np.isfinite(w).all() or (np.abs(w) > bound * (1 + 1e-6)).any():
             raise ValueError(f"action={a.tolist()!r} is invalid: expected 6 finite numbers within "
                              f"±{bound.tolist()} (N, N·m; actions.max_force_n/max_torque_nm); nothing was "
@@ -226,17 +182,13 @@ class HardwareEnv(EnvBase):
             log.warning("hardware env: controller fault at step %d: the episode ends", self._steps + 1)
         self._state = st
         self._steps += 1
-        depth = max(0.0, -st.pose[2])
-        success = not fault and depth >= self._success_depth_mm
+        rules = self.rules
+        failed = rules.failed(fault)
+        success = rules.succeeded(depth_mm(st.pose[2]), failed)
         if success:
-            self.insertion_time_s = self._steps * self.config.episode.control_timestep_s
-        reward = self._step_reward + (self.config.episode.success_bonus if success else 0.0)
-        if self._steps >= self._step_limit:
-            terminated, truncated = False, True
-        elif success:
-            terminated, truncated = True, False
-        else:
-            terminated, truncated = False, fault
+            self.insertion_time_s = rules.insertion_time_s(self._steps)
+        reward = rules.reward(success)
+        terminated, truncated = rules.end(self._steps, success, failed)
         if terminated or truncated:
             if stopped is None:
                 self._hold()
@@ -244,7 +196,7 @@ class HardwareEnv(EnvBase):
                 self._episode_open = False
         penetration = st.penetration_um if stopped is None else 0.0
         t, tr = torch.tensor([terminated]), torch.tensor([truncated])
-        return self._td(st, sent, penetration, fault, {
+        return self._td(st, sent, penetration, failed, {
             "reward": torch.tensor([reward], dtype=torch.float32), "terminated": t, "truncated": tr,
             "done": t | tr})
 
@@ -267,48 +219,31 @@ def make_hardware_env(
     *,
     host: str = "192.168.255.1",
     port: int = 10040,
-    clearance_um: Optional[float] = None,
-    task: Optional[TaskConfig | dict] = None,
     link: Optional[LinkConfig | dict] = None,
     safety: Optional[SafetyConfig | dict] = None,
     num_envs: Optional[int] = None,
-    window: int = DEFAULT_WINDOW,
-    eps: float = DEFAULT_EPS,
-    history: int = DEFAULT_HISTORY,
-    obs_keys: Sequence[str] = ("pose", "wrench"),
-    transforms: bool = True,
-    device: str = "cpu",
-    **overrides: Any,
+    **kwargs: Any,
 ) -> EnvBase:
     """``env=hardware``: the robot at ``host:port`` with the transforms of
     :func:`~peg_torchrl.envs.make_env` (a ``TransformedEnv`` unless ``transforms=False``).
 
-    ``clearance_um``, ``task`` and ``**overrides`` build the :class:`TaskConfig` as in
-    ``make_env``; ``link``/``safety`` are :class:`LinkConfig`/:class:`SafetyConfig` or
-    mappings. ``num_envs`` must be ``None`` or 1: there is one robot.
+    ``**kwargs`` are ``make_env``'s task and input arguments (``clearance_um``, ``task``,
+    ``window``, ``eps``, ``history``, ``obs_keys``, ``transforms``, ``device`` and task
+    field overrides); the task is the contract (:class:`TaskConfig`: a simulator field
+    such as ``friction`` is refused). ``link``/``safety`` are
+    :class:`LinkConfig`/:class:`SafetyConfig` or mappings. ``num_envs`` must be ``None``
+    or 1: there is one robot.
 
     Example (with ``peg-robot-emulator port=10040`` running)::
 
         env = make_hardware_env(0, host="127.0.0.1", port=10040, clearance_um=50.0)
         td = env.rollout(100)
     """
-    from peg_torchrl.envs.torchrl_env import RAW_KEYS, make_transforms
-
     if num_envs not in (None, 1):
         raise ValueError(f"num_envs={num_envs!r} is invalid: expected None or 1 (env=hardware drives "
                          "one robot; train with episodes_per_iter=1 and parallel=false)")
-    for key in obs_keys:
-        if key not in RAW_KEYS:
-            raise ValueError(f"obs_keys entry {key!r} is invalid: expected some of {RAW_KEYS}")
-    if not isinstance(task, TaskConfig):
-        task = TaskConfig.from_overrides(**dict(task or {}))
-    if clearance_um is not None:
-        overrides["clearance_um"] = clearance_um
-    config = TaskConfig.from_overrides(base=task, **overrides)
-    env = HardwareEnv(config, host=host, port=port, link=link, safety=safety, seed=seed, device=device)
-    if not transforms:
-        return env
-    discrete = config.actions.mode == "discrete"
-    return TransformedEnv(env, make_transforms(window, eps, history, list(obs_keys), discrete))
 
+    def make_raw(config: TaskConfig, device: str) -> HardwareEnv:
+        return HardwareEnv(config, host=host, port=port, link=link, safety=safety, seed=seed, device=device)
 
+    return build_task_env(make_raw, TaskConfig, **kwargs)

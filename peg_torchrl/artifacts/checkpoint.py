@@ -10,7 +10,7 @@ import json
 import os
 import re
 from pathlib import Path
-from typing import Any, Optional
+from typing import Optional
 
 import torch
 
@@ -34,20 +34,38 @@ def config_hash(config: dict) -> str:
     return hashlib.sha256(json.dumps(kept, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def config_diff(a: Any, b: Any, prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ between two nested dicts (first 10)."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        out = []
-        for key in sorted(set(a) | set(b), key=str):
-            if prefix == "" and key in VOLATILE_KEYS:
-                continue
-            name = f"{prefix}{key}"
-            if key not in a or key not in b:
-                out.append(f"{name} (only in {'the checkpoint' if key in a else 'this config'})")
-            else:
-                out += config_diff(a[key], b[key], name + ".")
-        return out[:10]
-    return [] if a == b else [f"{prefix.rstrip('.')}: {a!r} vs {b!r}"]
+def nested_differences(a: dict, b: dict, prefix: str = "", *, arrow: str = " -> ",
+                       only_in: Optional[tuple[str, str]] = None, skip: tuple = (),
+                       rel_tol: float = 0.0) -> list[str]:
+    """``"dotted.key: a{arrow}b"`` for every value that differs between two nested dicts,
+    keys sorted at each level; dicts on both sides are compared key by key.
+
+    ``only_in``: names of ``a`` and ``b``: a key on one side only is reported as
+    ``"dotted.key (only in <name>)"`` (``None``: a missing key compares as ``None``).
+    ``skip``: top-level keys left out. ``rel_tol``: numbers within this relative
+    tolerance compare equal (0: exact)."""
+    out = []
+    for key in sorted(set(a) | set(b), key=str):
+        if key in skip:
+            continue
+        name = f"{prefix}{key}"
+        if only_in is not None and (key not in a or key not in b):
+            out.append(f"{name} (only in {only_in[0] if key in a else only_in[1]})")
+            continue
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += nested_differences(x, y, name + ".", arrow=arrow, only_in=only_in, rel_tol=rel_tol)
+        elif x != y and not (rel_tol and isinstance(x, (int, float)) and isinstance(y, (int, float))
+                             and abs(x - y) <= rel_tol * max(abs(x), abs(y))):
+            out.append(f"{name}: {x!r}{arrow}{y!r}")
+    return out
+
+
+def config_diff(checkpoint: dict, config: dict) -> list[str]:
+    """Dotted keys whose values differ between a checkpoint's config and this one (first 10;
+    :data:`VOLATILE_KEYS` left out)."""
+    return nested_differences(checkpoint, config, arrow=" vs ", only_in=("the checkpoint", "this config"),
+                              skip=VOLATILE_KEYS)[:10]
 
 
 def checkpoint_dir(run_dir) -> Path:

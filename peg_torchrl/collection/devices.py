@@ -3,7 +3,7 @@
 A device is read once per control step and returns a :class:`DeviceState`: six axes in
 [-1, 1] (``x, y, z, roll, pitch, yaw``, what a 3Dconnexion SpaceMouse reports) and the
 events since the last read (``start``, ``save``, ``discard``, ``quit``). The teleop loop
-maps the axes to a wrench (:class:`~peg_torchrl.data.teleop.CommandMapping`).
+maps the axes to a wrench (:class:`~peg_torchrl.collection.teleop.CommandMapping`).
 
 - :class:`KeyboardDevice`: keys pressed in MuJoCo's viewer (its ``key_callback``).
 - :class:`SpaceMouseDevice`: a SpaceMouse through ``pyspacemouse`` (optional extra
@@ -282,9 +282,9 @@ class ReplayDevice(InputDevice):
     @classmethod
     def from_dataset(cls, path, episode: int = 0, mapping=None, **kwargs) -> ReplayDevice:
         """Replay the raw ``command`` stream of a recorded episode, converted back to axes
-        with ``mapping`` (a :class:`~peg_torchrl.data.teleop.CommandMapping` or its fields)."""
+        with ``mapping`` (a :class:`~peg_torchrl.collection.teleop.CommandMapping` or its fields)."""
+        from peg_torchrl.collection.teleop import CommandMapping
         from peg_torchrl.data.load import read_demos
-        from peg_torchrl.data.teleop import CommandMapping
 
         if not isinstance(mapping, CommandMapping):
             mapping = CommandMapping(**dict(mapping or {}))

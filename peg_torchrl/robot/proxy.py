@@ -23,7 +23,7 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Optional
 
-from peg_torchrl.envs.hardware.serving import Serving
+from peg_torchrl.robot.serving import Serving
 
 
 @dataclass

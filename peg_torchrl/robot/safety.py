@@ -18,7 +18,7 @@ import math
 from collections import Counter
 from collections.abc import Sequence
 
-from peg_torchrl.envs.hardware.config import SafetyConfig
+from peg_torchrl.robot.config import SafetyConfig
 
 log = logging.getLogger("peg_torchrl.hardware.safety")
 

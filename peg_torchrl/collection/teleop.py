@@ -3,7 +3,7 @@
 As in the paper, a constant downward force is applied and the device's axes command the
 lateral force and the tilt torque; the wrist force/torque and the peg pose are shown on
 screen (MuJoCo's viewer), as the paper showed them to its expert. Each step's raw wrench
-command is stored beside its label (:class:`~peg_torchrl.data.labels.WrenchLabeller`).
+command is stored beside its label (:class:`~peg_torchrl.collection.labels.WrenchLabeller`).
 
 :class:`TeleopSession` runs the loop: wait for ``start``; reset the task and step it once
 per tick with the device's command, paced to real time by :class:`RatePacer`; the episode
@@ -25,9 +25,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 
-from peg_torchrl.data.devices import InputDevice
-from peg_torchrl.data.labels import WrenchLabeller
-from peg_torchrl.data.record import EpisodeSummary, _progress, demo_steps
+from peg_torchrl.collection.devices import InputDevice
+from peg_torchrl.collection.labels import WrenchLabeller
+from peg_torchrl.collection.record import EpisodeSummary, _progress, demo_steps
 from peg_torchrl.data.store import DemoStore
 
 
@@ -233,7 +233,7 @@ class TeleopSession:
     Args:
         env: the task's bare TorchRL env in wrench mode
             (``make_env(transforms=False, mode="wrench")``), unbatched.
-        device: an :class:`~peg_torchrl.data.devices.InputDevice` (opened by :meth:`run`).
+        device: an :class:`~peg_torchrl.collection.devices.InputDevice` (opened by :meth:`run`).
         store: where episodes are saved (``DemoStore`` with ``source="teleop"``).
         mapping: axes -> wrench; labeller: wrench -> action label.
         n_episodes: stop after saving this many; seed: attempt ``a`` seeds the task with

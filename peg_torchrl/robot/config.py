@@ -9,20 +9,16 @@ field, the value and what was expected, when the config is loaded. Units are in 
 from __future__ import annotations
 
 import ipaddress
-import math
 from dataclasses import dataclass
 from typing import Any
 
-
-def _check(ok: bool, name: str, value: Any, expected: str) -> None:
-    if not ok:
-        raise ValueError(f"{name}={value!r} is invalid: expected {expected}")
+from peg_torchrl.bounds import bounded, require, validate
 
 
 def check_port(name: str, port: Any, allow_zero: bool = False) -> None:
     low = 0 if allow_zero else 1
-    _check(isinstance(port, int) and not isinstance(port, bool) and low <= port <= 65535, name, port,
-           f"a UDP port in {low}..65535")
+    require(isinstance(port, int) and not isinstance(port, bool) and low <= port <= 65535, name, port,
+            f"a UDP port in {low}..65535")
 
 
 def check_host(name: str, host: Any) -> None:
@@ -36,7 +32,7 @@ def check_host(name: str, host: Any) -> None:
 
 @dataclass
 class LinkConfig:
-    """The PC end of the UDP link (:class:`~peg_torchrl.envs.hardware.link.ControllerLink`).
+    """The PC end of the UDP link (:class:`~peg_torchrl.robot.link.ControllerLink`).
 
     ``realtime``: send one command per control period on a monotonic-clock schedule
     (100 Hz; what a robot needs). ``False`` (lock-step) sends the next command as soon as
@@ -57,33 +53,25 @@ class LinkConfig:
     bind_host: str = "127.0.0.1"
     bind_port: int = 0
     realtime: bool = True
-    reply_timeout_s: float | None = None
-    watchdog_periods: int = 3
-    connect_timeout_s: float = 1.0
-    reset_timeout_s: float = 10.0
-    stop_repeats: int = 3
-    rtt_window: int = 100_000
-    reply_spin_s: float = 0.002
+    reply_timeout_s: float | None = bounded(None, gt=0, optional=True, unit="s",
+                                            note="None: one control period")
+    watchdog_periods: int = bounded(3, ge=1, integer=True, unit="control periods")
+    connect_timeout_s: float = bounded(1.0, gt=0, unit="s")
+    reset_timeout_s: float = bounded(10.0, gt=0, unit="s")
+    stop_repeats: int = bounded(3, ge=1, integer=True, note="copies of a safe-stop packet")
+    rtt_window: int = bounded(100_000, ge=1, integer=True, unit="round-trip samples")
+    reply_spin_s: float = bounded(0.002, ge=0, unit="s", note="0: no polling")
 
     def __post_init__(self) -> None:
         check_host("link.bind_host", self.bind_host)
         check_port("link.bind_port", self.bind_port, allow_zero=True)
-        _check(self.reply_timeout_s is None or self.reply_timeout_s > 0, "link.reply_timeout_s",
-               self.reply_timeout_s, "> 0 s or None (one control period)")
-        _check(isinstance(self.watchdog_periods, int) and self.watchdog_periods >= 1, "link.watchdog_periods",
-               self.watchdog_periods, "an integer >= 1 control period")
-        _check(self.connect_timeout_s > 0, "link.connect_timeout_s", self.connect_timeout_s, "> 0 s")
-        _check(self.reset_timeout_s > 0, "link.reset_timeout_s", self.reset_timeout_s, "> 0 s")
-        _check(isinstance(self.stop_repeats, int) and self.stop_repeats >= 1, "link.stop_repeats",
-               self.stop_repeats, "an integer >= 1 (copies of a safe-stop packet)")
-        _check(self.rtt_window >= 1, "link.rtt_window", self.rtt_window, ">= 1 round-trip samples")
-        _check(self.reply_spin_s >= 0, "link.reply_spin_s", self.reply_spin_s, ">= 0 s (0: no polling)")
+        validate(self, "link")
 
 
 @dataclass
 class SafetyConfig:
     """Limits the PC enforces before any command leaves
-    (:class:`~peg_torchrl.envs.hardware.safety.SafetyFilter`).
+    (:class:`~peg_torchrl.robot.safety.SafetyFilter`).
 
     Commanded wrench, clamped per axis: downward force ``-Fz <= max_down_force_n``, upward
     ``Fz <= max_up_force_n``, lateral ``|Fx|, |Fy| <= max_lateral_force_n``, torques
@@ -98,25 +86,23 @@ class SafetyConfig:
     ``robot_max_torque_nm``): such a config is refused at load.
     """
 
-    robot_max_force_n: float = 100.0
-    robot_max_torque_nm: float = 5.0
-    max_down_force_n: float = 20.0
-    max_up_force_n: float = 20.0
-    max_lateral_force_n: float = 10.0
-    max_torque_nm: float = 0.5
-    max_force_rate_n_per_s: float = 2000.0
-    max_torque_rate_nm_per_s: float = 50.0
-    workspace_xy_mm: float = 5.0
-    workspace_z_min_mm: float = -25.0
-    workspace_z_max_mm: float = 20.0
-    workspace_stop_margin_mm: float = 2.0
-    max_measured_force_n: float = 60.0
-    max_measured_torque_nm: float = 3.0
+    robot_max_force_n: float = bounded(100.0, gt=0, unit="N")
+    robot_max_torque_nm: float = bounded(5.0, gt=0, unit="N·m")
+    max_down_force_n: float = bounded(20.0, gt=0, unit="N")
+    max_up_force_n: float = bounded(20.0, gt=0, unit="N")
+    max_lateral_force_n: float = bounded(10.0, gt=0, unit="N")
+    max_torque_nm: float = bounded(0.5, gt=0, unit="N·m")
+    max_force_rate_n_per_s: float = bounded(2000.0, gt=0, unit="N/s")
+    max_torque_rate_nm_per_s: float = bounded(50.0, gt=0, unit="N·m/s")
+    workspace_xy_mm: float = bounded(5.0, gt=0, unit="mm")
+    workspace_z_min_mm: float = bounded(-25.0, unit="mm")
+    workspace_z_max_mm: float = bounded(20.0, unit="mm")
+    workspace_stop_margin_mm: float = bounded(2.0, ge=0, unit="mm")
+    max_measured_force_n: float = bounded(60.0, gt=0, unit="N")
+    max_measured_torque_nm: float = bounded(3.0, gt=0, unit="N·m")
 
     def __post_init__(self) -> None:
-        for name in ("robot_max_force_n", "robot_max_torque_nm"):
-            value = getattr(self, name)
-            _check(math.isfinite(value) and value > 0, f"safety.{name}", value, "> 0")
+        validate(self, "safety")
         fmax, tmax = self.robot_max_force_n, self.robot_max_torque_nm
         for name, bound, robot in (
             ("max_down_force_n", fmax, "robot_max_force_n"), ("max_up_force_n", fmax, "robot_max_force_n"),
@@ -126,12 +112,7 @@ class SafetyConfig:
             ("max_measured_torque_nm", tmax, "robot_max_torque_nm"),
         ):
             value = getattr(self, name)
-            _check(math.isfinite(value) and 0 < value <= bound, f"safety.{name}", value,
-                   f"in (0, {robot}={bound:g}]: a limit above the robot maximum is refused")
-        for name in ("max_force_rate_n_per_s", "max_torque_rate_nm_per_s", "workspace_xy_mm"):
-            value = getattr(self, name)
-            _check(value > 0, f"safety.{name}", value, "> 0")
-        _check(self.workspace_z_min_mm < self.workspace_z_max_mm, "safety.workspace_z_min_mm",
-               self.workspace_z_min_mm, f"< workspace_z_max_mm={self.workspace_z_max_mm} mm")
-        _check(self.workspace_stop_margin_mm >= 0, "safety.workspace_stop_margin_mm",
-               self.workspace_stop_margin_mm, ">= 0 mm")
+            require(value <= bound, f"safety.{name}", value,
+                    f"in (0, {robot}={bound:g}]: a limit above the robot maximum is refused")
+        require(self.workspace_z_min_mm < self.workspace_z_max_mm, "safety.workspace_z_min_mm",
+                self.workspace_z_min_mm, f"< workspace_z_max_mm={self.workspace_z_max_mm} mm")
