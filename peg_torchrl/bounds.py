@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -117,6 +118,25 @@ def validate(obj: Any, prefix: str = "", error: type[Exception] = ValueError) ->
         spec = f.metadata.get(_META_KEY)
         if spec is not None:
             spec.check(f"{prefix}.{f.name}" if prefix else f.name, getattr(obj, f.name), error)
+
+
+def validate_mapping(values: Any, cls: type, prefix: str, error: type[Exception] = ValueError) -> None:
+    """:func:`validate` for a mapping (a Hydra ``DictConfig``) of dataclass ``cls``'s fields,
+    recursing into fields whose type is itself a dataclass with bounds (``algo.loss``)."""
+    try:
+        hints = typing.get_type_hints(cls)
+    except Exception:  # an annotation that does not resolve: no recursion through it
+        hints = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in values:
+            continue
+        value = values[f.name]
+        spec = f.metadata.get(_META_KEY)
+        if spec is not None:
+            spec.check(f"{prefix}.{f.name}" if prefix else f.name, value, error)
+        kind = hints.get(f.name)
+        if isinstance(kind, type) and dataclasses.is_dataclass(kind) and hasattr(value, "items"):
+            validate_mapping(value, kind, f"{prefix}.{f.name}" if prefix else f.name, error)
 
 
 def from_mapping(cls: type, value: Any, name: str) -> Any:

@@ -21,6 +21,9 @@ import inspect
 import typing
 from typing import Any, Optional, Union
 
+from peg_torchrl.bounds import _META_KEY as _BOUNDS_KEY
+from peg_torchrl.bounds import Bounds
+
 _SCALARS = (bool, int, float, str)
 
 
@@ -39,18 +42,19 @@ def _field_type(annotation: Any) -> Any:
     return Any
 
 
-def _field_default(value: Any) -> dataclasses.Field:
+def _field_default(value: Any, metadata: dict) -> dataclasses.Field:
     if isinstance(value, (list, tuple)):
-        return dataclasses.field(default_factory=lambda v=tuple(value): list(v))
+        return dataclasses.field(default_factory=lambda v=tuple(value): list(v), metadata=metadata)
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return dataclasses.field(default_factory=lambda v=value: dataclasses.replace(v))
-    return dataclasses.field(default=value)
+        return dataclasses.field(default_factory=lambda v=value: dataclasses.replace(v), metadata=metadata)
+    return dataclasses.field(default=value, metadata=metadata)
 
 
 def signature_config(target: Any, *, name: Optional[str] = None, path: Optional[str] = None,
                      partial: bool = False, fields: Optional[tuple[str, ...]] = None,
                      exclude: tuple[str, ...] = (), types: Optional[dict[str, type]] = None,
-                     bases: tuple[type, ...] = (), doc: Optional[str] = None) -> type:
+                     bases: tuple[type, ...] = (), bounds: Optional[dict[str, dict]] = None,
+                     doc: Optional[str] = None) -> type:
     """A dataclass config of ``target``'s keyword parameters.
 
     Args:
@@ -64,6 +68,8 @@ def signature_config(target: Any, *, name: Optional[str] = None, path: Optional[
         types: field types that replace the annotation's (a dataclass type: its default
             instance replaces a ``None`` default).
         bases: dataclasses whose fields come first (a schema shared by several targets).
+        bounds: field -> keyword arguments of :class:`peg_torchrl.bounds.Bounds`, checked
+            by :func:`peg_torchrl.bounds.validate_mapping` before the target is built.
         doc: the dataclass's docstring (default: the first line of ``target``'s).
     """
     sig = inspect.signature(target)
@@ -88,10 +94,11 @@ def signature_config(target: Any, *, name: Optional[str] = None, path: Optional[
             raise TypeError(f"{target.__qualname__}({p.name}) has no default: exclude it or give one")
         kind = types.get(p.name, _field_type(hints.get(p.name, Any)))
         default = p.default
+        metadata = {_BOUNDS_KEY: Bounds(**bounds[p.name])} if p.name in (bounds or {}) else {}
         if default is None and dataclasses.is_dataclass(kind):
-            field = dataclasses.field(default_factory=kind)
+            field = dataclasses.field(default_factory=kind, metadata=metadata)
         else:
-            field = _field_default(default)
+            field = _field_default(default, metadata)
         spec.append((p.name, kind, field))
     summary = doc or (inspect.getdoc(target) or "").split("\n\n")[0]
     cls = dataclasses.make_dataclass(name or f"{target.__name__.strip('_').title().replace('_', '')}Config",

@@ -3,6 +3,7 @@ BC on the scripted expert's demos, and reuse in a plain TorchRL loop on cartpole
 
 import doctest
 import importlib
+import inspect
 
 import pytest
 import torch
@@ -551,11 +552,12 @@ def test_reuse_in_a_plain_ppo_loop_on_cartpole():
 # --- Hydra ----------------------------------------------------------------------------
 
 def test_hydra_configs_build_the_losses():
-    from peg_torchrl.conf_schema import (
+    from peg_torchrl.objectives import (
         BCLossConfig,
         DiscriminatorLossConfig,
         DiscriminatorRewardConfig,
         GAILLossConfig,
+        PPOLossConfig,
     )
 
     spec = window_spec()
@@ -570,3 +572,8 @@ def test_hydra_configs_build_the_losses():
     assert gail.generator.clip_epsilon.item() == pytest.approx(0.1)
     bc = instantiate(BCLossConfig(label_smoothing=0.05))(actor)
     assert isinstance(bc, DiscreteBCLoss) and bc.label_smoothing == 0.05
+    ppo = instantiate(PPOLossConfig(lmbda=0.9))(actor, critic)
+    assert ppo.advantage.lmbda.item() == pytest.approx(0.9)
+    # one default per parameter: the configs' defaults are the signatures'
+    assert GAILLossConfig().lmbda == inspect.signature(GAIL).parameters["lmbda"].default == 0.5
+    assert DiscriminatorLossConfig().batch_size is None

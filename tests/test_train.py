@@ -96,13 +96,15 @@ def test_typos_unknown_names_and_wrong_types_fail_at_composition(override, error
 
 
 @pytest.mark.parametrize("override, match", [
-    ("algo.discriminator_iters=0", r"algo.discriminator_iters \(K\)=0 is invalid: expected >= 1"),
-    ("algo.lr=-0.001", r"algo.lr=-0.001 is invalid: expected a learning rate > 0"),
+    ("algo.discriminator_iters=0", r"algo.discriminator_iters=0 is invalid: expected an integer >= 1 \(K"),
+    ("algo.lr=-0.001", r"algo.lr=-0.001 is invalid: expected > 0 \(a learning rate\)"),
     ("algo.discriminator_lr=0", r"algo.discriminator_lr=0.0 is invalid"),
     ("algo.loss.reward_form=exp", r"algo.loss.reward_form='exp' is invalid"),
     ("algo.episodes=0", r"algo.episodes=0 is invalid"),
     ("algo=bc algo.lr=-1", r"algo.lr=-1.0 is invalid"),
-    ("eval.batch=0", r"eval.batch=0 is invalid: expected >= 1"),
+    ("eval.batch=0", r"eval.batch=0 is invalid: expected an integer >= 1 simulations"),
+    ("algo.loss.lmbda=1.5", r"algo.loss.lmbda=1.5 is invalid: expected in \[0, 1\]"),
+    ("checkpoint.keep=0", r"checkpoint.keep=0 is invalid: expected an integer >= 1 checkpoints"),
     ("demos.label=noisy", r"demos.label='noisy' is invalid: expected one of \('executed', 'intended'\)"),
 ])
 def test_bad_values_fail_before_training_naming_the_setting(tmp_path, override, match):

@@ -8,3 +8,5 @@
 # rate limits, workspace box, measured-force stop).
 defaults:
   - hardware_schema
+
+host: 127.0.0.1       # peg-robot-emulator on this machine; on the robot: the controller's IP

@@ -22,6 +22,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from peg_torchrl.envs.actions import N_ACTIONS, PegAction
+from peg_torchrl.schema import signature_config
 
 
 class ScriptedExpert:
@@ -148,3 +149,9 @@ class ScriptedExpertModule(TensorDictModuleBase):
             index = torch.tensor(chosen, dtype=torch.long).reshape(tensordict.batch_size)
             tensordict.set(key, torch.nn.functional.one_hot(index, N_ACTIONS) if self.one_hot else index)
         return tensordict
+
+
+#: ``expert``/``demos.expert``: :class:`ScriptedExpert` (times s, lengths mm; its defaults).
+ExpertConfig = signature_config(
+    ScriptedExpert, name="ExpertConfig", path="peg_torchrl.envs.ScriptedExpert",
+    fields=("stall_window_s", "stall_progress_mm", "backoff_s", "calm_after_s", "epsilon"))

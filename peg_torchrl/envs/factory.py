@@ -12,6 +12,7 @@ from torchrl.envs import EnvBase, TransformedEnv
 from peg_torchrl.envs.config import TaskConfig
 from peg_torchrl.envs.contract import RAW_KEYS
 from peg_torchrl.envs.transforms import DEFAULT_EPS, DEFAULT_HISTORY, DEFAULT_WINDOW, make_transforms
+from peg_torchrl.schema import signature_config
 
 
 def task_config(cls: type[TaskConfig], task: Optional[TaskConfig | dict], clearance_um: Optional[float],
@@ -56,3 +57,9 @@ def build_task_env(make_raw: Callable[[TaskConfig, str], EnvBase], config_cls: t
     check_obs_keys(obs_keys)
     config = task_config(config_cls, task, clearance_um, overrides)
     return with_transforms(make_raw(config, device), config, window, eps, history, obs_keys, transforms)
+
+
+#: The task and input arguments every env factory takes (:func:`build_task_env`'s).
+TaskEnvConfig = signature_config(
+    build_task_env, name="TaskEnvConfig",
+    fields=("clearance_um", "task", "window", "eps", "history", "obs_keys"), types={"task": TaskConfig})

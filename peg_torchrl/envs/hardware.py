@@ -32,12 +32,13 @@ from peg_torchrl.bounds import from_mapping
 from peg_torchrl.envs.actions import N_ACTIONS, WrenchMapping
 from peg_torchrl.envs.config import TaskConfig
 from peg_torchrl.envs.contract import EpisodeRules, depth_mm, raw_observation, seeded_rng, wrench_bounds
-from peg_torchrl.envs.factory import build_task_env
+from peg_torchrl.envs.factory import TaskEnvConfig, build_task_env
 from peg_torchrl.envs.specs import make_specs
 from peg_torchrl.robot.config import LinkConfig, SafetyConfig
 from peg_torchrl.robot.link import ControllerLink, ControllerRefused, LinkLost
 from peg_torchrl.robot.protocol import ControllerState, Mode, State, Status
 from peg_torchrl.robot.safety import SafetyFilter, SafetyStop
+from peg_torchrl.schema import signature_config
 
 log = logging.getLogger("peg_torchrl.hardware.env")
 
@@ -247,3 +248,12 @@ def make_hardware_env(
         return HardwareEnv(config, host=host, port=port, link=link, safety=safety, seed=seed, device=device)
 
     return build_task_env(make_raw, TaskConfig, **kwargs)
+
+
+#: ``env=hardware``: the arguments of :func:`make_hardware_env` (its defaults; the task is the
+#: contract, :class:`TaskConfig`: a simulator key such as ``task.contact`` is refused at
+#: composition). ``conf/env/hardware.yaml`` points it at ``peg-robot-emulator`` on loopback.
+HardwareEnvConfig = signature_config(
+    make_hardware_env, name="HardwareEnvConfig", path="peg_torchrl.envs.hardware.make_hardware_env",
+    fields=("host", "port", "link", "safety", "num_envs"), types={"link": LinkConfig, "safety": SafetyConfig},
+    bases=(TaskEnvConfig,))

@@ -26,6 +26,7 @@ from peg_torchrl.envs.factory import build_task_env
 from peg_torchrl.envs.specs import make_specs
 from peg_torchrl.envs.task import load
 from peg_torchrl.envs.transforms import DEFAULT_EPS, DEFAULT_HISTORY, DEFAULT_WINDOW
+from peg_torchrl.schema import signature_config
 
 
 class PegInHoleEnv(EnvBase):
@@ -188,3 +189,10 @@ def make_env(
     return build_task_env(make_raw, SimTaskConfig, clearance_um=clearance_um, task=task, window=window,
                           eps=eps, history=history, obs_keys=obs_keys, transforms=transforms, device=device,
                           **overrides)
+
+
+#: ``env=sim``: the arguments of :func:`make_env`, with its defaults.
+SimEnvConfig = signature_config(
+    make_env, name="SimEnvConfig", path="peg_torchrl.envs.make_env",
+    fields=("clearance_um", "task", "num_envs", "window", "eps", "history", "obs_keys"),
+    types={"task": SimTaskConfig})

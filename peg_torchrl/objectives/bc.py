@@ -20,6 +20,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from peg_torchrl.modules.common import MissingKeyError
+from peg_torchrl.schema import signature_config
 
 
 def action_indices(name: NestedKey, labels: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
@@ -128,3 +129,10 @@ class DiscreteBCLoss(LossModule):
                                label_smoothing=self.label_smoothing)
         accuracy = (logits.detach().argmax(-1) == target).float().mean()
         return TensorDict(loss_bc=loss, accuracy=accuracy)
+
+
+#: ``algo.loss`` of ``algo=bc``: :class:`DiscreteBCLoss` (call with the actor).
+BCLossConfig = signature_config(DiscreteBCLoss, name="BCLossConfig",
+                                path="peg_torchrl.objectives.DiscreteBCLoss", partial=True,
+                                exclude=("actor_network",),
+                                bounds={"label_smoothing": dict(ge=0, lt=1)})

@@ -14,6 +14,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from peg_torchrl.modules.common import MissingKeyError
+from peg_torchrl.schema import signature_config
 
 
 def _key_name(key: NestedKey) -> str:
@@ -300,3 +301,11 @@ def _join(prefix: NestedKey, key: NestedKey) -> tuple:
     prefix = (prefix,) if isinstance(prefix, str) else tuple(prefix)
     key = (key,) if isinstance(key, str) else tuple(key)
     return prefix + key
+
+
+#: :class:`DiscriminatorLoss` as a Hydra config (call with the discriminator).
+DiscriminatorLossConfig = signature_config(
+    DiscriminatorLoss, name="DiscriminatorLossConfig", path="peg_torchrl.objectives.DiscriminatorLoss",
+    partial=True, exclude=("discriminator",),
+    bounds={"batch_size": dict(ge=1, integer=True, optional=True), "gradient_penalty": dict(ge=0),
+            "label_smoothing": dict(ge=0, lt=1)})

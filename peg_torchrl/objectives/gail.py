@@ -11,23 +11,14 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.value import GAE
 
 from peg_torchrl.objectives.discriminator import DiscriminatorLoss
-from peg_torchrl.objectives.reward import DiscriminatorReward
-
-#: The ``ClipPPOLoss`` terms a PPO (generator) step minimises, summed in this order.
-PPO_LOSSES = ("loss_objective", "loss_critic", "loss_entropy")
-
-
-def total_ppo_loss(out: TensorDictBase) -> torch.Tensor:
-    """The sum of the :data:`PPO_LOSSES` terms of a ``ClipPPOLoss`` output (those it has):
-    what a PPO step, or GAIL's generator step, backpropagates."""
-    return sum(out.get(k) for k in PPO_LOSSES if k in out.keys())
+from peg_torchrl.objectives.ppo import PPO, PPO_LOSSES
+from peg_torchrl.objectives.reward import REWARD_FORMS, DiscriminatorReward
+from peg_torchrl.schema import signature_config
 
 
-class GAIL(nn.Module):
+class GAIL(PPO):
     """Generative adversarial imitation learning (Ho & Ermon 2016) with a PPO generator.
 
     Args:
@@ -38,15 +29,18 @@ class GAIL(nn.Module):
 
     Keyword Args:
         gamma, lmbda: GAE discount and lambda (``gamma`` also discounts the absorbing state).
-            ``peg-train`` uses ``lmbda=0.5`` on the peg task (``algo.loss.lmbda``): the
-            dense discriminator reward separates actions better with a short lambda at
-            100 Hz (docs/results.md).
+            ``lmbda`` is 0.5, not PPO's 0.95: the dense discriminator reward differs
+            between actions by a few nats, and at 100 Hz a 0.95 lambda sums the reward
+            noise of ~20 later sampled actions into each advantage (docs/results.md,
+            "GAE lambda").
         clip_epsilon, entropy_coeff, critic_coeff, loss_critic_type, normalize_advantage:
             passed to ``ClipPPOLoss``.
         reward_form: ``"gail"``, ``"log_d"`` or ``"airl"`` (:mod:`peg_torchrl.objectives.reward`).
-        absorbing: DAC absorbing-state handling (needs a discriminator with ``absorbing=True``).
+        absorbing: DAC absorbing-state handling (needs a discriminator with ``absorbing=True``;
+            ``peg-train`` builds it so from this setting).
         gradient_penalty, label_smoothing, discriminator_batch_size: passed to
-            :class:`DiscriminatorLoss` (``batch_size``).
+            :class:`DiscriminatorLoss` (``batch_size``: samples per side per iteration,
+            ``None`` the smaller side).
 
     Parts: :attr:`generator` (``ClipPPOLoss``), :attr:`discriminator`
     (:class:`DiscriminatorLoss`), :attr:`reward` (:class:`DiscriminatorReward`),
@@ -94,7 +88,7 @@ class GAIL(nn.Module):
         discriminator: TensorDictModule,
         *,
         gamma: float = 0.99,
-        lmbda: float = 0.95,
+        lmbda: float = 0.5,
         clip_epsilon: float = 0.2,
         entropy_coeff: float = 0.01,
         critic_coeff: float = 1.0,
@@ -104,21 +98,15 @@ class GAIL(nn.Module):
         absorbing: bool = False,
         gradient_penalty: float = 0.0,
         label_smoothing: float = 0.0,
-        discriminator_batch_size: Optional[int] = None,
+        discriminator_batch_size: Optional[int] = 256,
     ):
-        super().__init__()
-        self.generator = ClipPPOLoss(actor, critic, clip_epsilon=clip_epsilon, entropy_coeff=entropy_coeff,
-                                     critic_coeff=critic_coeff, loss_critic_type=loss_critic_type,
-                                     normalize_advantage=normalize_advantage)
-        self.advantage = GAE(gamma=gamma, lmbda=lmbda, value_network=critic)
+        super().__init__(actor, critic, gamma=gamma, lmbda=lmbda, clip_epsilon=clip_epsilon,
+                         entropy_coeff=entropy_coeff, critic_coeff=critic_coeff,
+                         loss_critic_type=loss_critic_type, normalize_advantage=normalize_advantage)
         self.discriminator = DiscriminatorLoss(discriminator, batch_size=discriminator_batch_size,
                                                gradient_penalty=gradient_penalty,
                                                label_smoothing=label_smoothing)
         self.reward = DiscriminatorReward(discriminator, form=reward_form, absorbing=absorbing, gamma=gamma)
-
-    def generator_parameters(self) -> list[nn.Parameter]:
-        """Parameters of the actor and the critic (the ``ClipPPOLoss`` group)."""
-        return list(self.generator.parameters())
 
     def discriminator_parameters(self) -> list[nn.Parameter]:
         """Parameters of the discriminator (the :class:`DiscriminatorLoss` group)."""
@@ -135,9 +123,11 @@ class GAIL(nn.Module):
         then GAE's ``advantage`` and ``value_target``, into ``rollout`` ([..., time])."""
         return self.advantage(self.reward(rollout))
 
-    def generator_loss(self, batch: TensorDictBase) -> TensorDictBase:
-        """``ClipPPOLoss`` outputs on a relabelled batch, plus ``loss_generator``, their sum
-        (:func:`total_ppo_loss`)."""
-        out = self.generator(batch)
-        out.set("loss_generator", total_ppo_loss(out))
-        return out
+
+#: ``algo.loss`` of ``algo=gail``: :class:`GAIL` (call with actor, critic, discriminator).
+GAILLossConfig = signature_config(
+    GAIL, name="GAILLossConfig", path="peg_torchrl.objectives.GAIL", partial=True,
+    exclude=("actor", "critic", "discriminator"),
+    bounds={"gamma": dict(ge=0, lt=1), "lmbda": dict(ge=0, le=1), "reward_form": dict(choices=REWARD_FORMS),
+            "gradient_penalty": dict(ge=0), "label_smoothing": dict(ge=0, lt=1),
+            "discriminator_batch_size": dict(ge=1, integer=True, optional=True)})

@@ -31,6 +31,7 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 
 from peg_torchrl.modules.common import MissingKeyError
+from peg_torchrl.schema import signature_config
 
 REWARD_FORMS = ("gail", "log_d", "airl")
 
@@ -161,3 +162,10 @@ class DiscriminatorReward(TensorDictModuleBase):
 
 def _float(dtype: torch.dtype) -> torch.dtype:
     return dtype if dtype.is_floating_point else torch.get_default_dtype()
+
+
+#: :class:`DiscriminatorReward` as a Hydra config (call with the discriminator).
+DiscriminatorRewardConfig = signature_config(
+    DiscriminatorReward, name="DiscriminatorRewardConfig", path="peg_torchrl.objectives.DiscriminatorReward",
+    partial=True, fields=("form", "absorbing", "gamma"),
+    bounds={"form": dict(choices=REWARD_FORMS), "gamma": dict(ge=0, lt=1)})

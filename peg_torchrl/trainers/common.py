@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import random
 from collections.abc import Callable
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 import torch
@@ -14,67 +14,43 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, set_exploration_type
 
+from peg_torchrl.bounds import require, validate_mapping
+from peg_torchrl.collection.configs import ScriptedDemosConfig
 from peg_torchrl.envs.specs import unbatched_specs
 from peg_torchrl.evaluation import EpisodeResult, Summary
 from peg_torchrl.evaluation.metrics import evaluate_policy
+from peg_torchrl.trainers.configs import (
+    ALGOS,
+    LOGGERS,
+    BCAlgoConfig,
+    CSVLoggerConfig,
+    GAILAlgoConfig,
+    PPOAlgoConfig,
+    TensorboardLoggerConfig,
+    TrainConfig,
+    WandbLoggerConfig,
+)
 
-ALGOS = ("gail", "bc", "ppo")
-LOGGERS = ("csv", "tensorboard", "wandb")
+ALGO_SCHEMAS = {"gail": GAILAlgoConfig, "bc": BCAlgoConfig, "ppo": PPOAlgoConfig}
+LOGGER_SCHEMAS = {"csv": CSVLoggerConfig, "tensorboard": TensorboardLoggerConfig, "wandb": WandbLoggerConfig}
 
 
 class ConfigError(ValueError):
     """A config value that cannot be trained with (raised before any training)."""
 
 
-def _check(ok: bool, name: str, value: Any, expected: str) -> None:
-    if not ok:
-        raise ConfigError(f"{name}={value!r} is invalid: expected {expected}")
-
-
 def validate_config(cfg: DictConfig) -> None:
-    """Check the values a schema cannot (ranges, names); raise one :class:`ConfigError`
-    naming the setting. Called before anything is built or trained."""
-    algo = cfg.algo
-    _check(algo.name in ALGOS, "algo.name", algo.name, f"one of {ALGOS}")
-    _check(cfg.logger.backend in LOGGERS, "logger.backend", cfg.logger.backend, f"one of {LOGGERS}")
-    _check(cfg.threads >= 1, "threads", cfg.threads, ">= 1")
-    _check(cfg.n_demos >= 1, "n_demos", cfg.n_demos, ">= 1 demonstration")
+    """Check the values a schema's types cannot (ranges, names: the bounds declared on the
+    fields of :mod:`peg_torchrl.trainers.configs` and of the losses' schemas); raise one
+    :class:`ConfigError` naming the setting. Called before anything is built or trained."""
+    require(cfg.algo.name in ALGO_SCHEMAS, "algo.name", cfg.algo.name, f"one of {ALGOS}", ConfigError)
+    validate_mapping(cfg, TrainConfig, "", ConfigError)
+    validate_mapping(cfg.algo, ALGO_SCHEMAS[cfg.algo.name], "algo", ConfigError)
+    logger = LOGGER_SCHEMAS.get(cfg.logger.backend)
+    require(logger is not None, "logger.backend", cfg.logger.backend, f"one of {LOGGERS}", ConfigError)
+    validate_mapping(cfg.logger, logger, "logger", ConfigError)
     if cfg.demos.source == "scripted":
-        from peg_torchrl.collection.record import LABELS
-
-        _check(cfg.demos.label in LABELS, "demos.label", cfg.demos.label, f"one of {LABELS}")
-    _check(cfg.eval.episodes >= 0, "eval.episodes", cfg.eval.episodes, ">= 0 (0: no evaluation)")
-    _check(cfg.eval.every >= 0, "eval.every", cfg.eval.every, ">= 0 episodes (0: only at the end)")
-    _check(cfg.eval.batch >= 1, "eval.batch", cfg.eval.batch, ">= 1 simulations (1: one episode at a time)")
-    _check(cfg.checkpoint.every >= 0, "checkpoint.every", cfg.checkpoint.every, ">= 0 iterations")
-    _check(cfg.checkpoint.keep >= 1, "checkpoint.keep", cfg.checkpoint.keep, ">= 1 checkpoint")
-    lrs = ["lr"] + (["discriminator_lr", "bc_lr"] if algo.name == "gail" else [])
-    for name in lrs:
-        _check(algo[name] > 0, f"algo.{name}", algo[name], "a learning rate > 0")
-    if algo.name == "bc":
-        _check(algo.epochs >= 1, "algo.epochs", algo.epochs, ">= 1")
-        _check(algo.batch_size >= 1, "algo.batch_size", algo.batch_size, ">= 1")
-        _check(0 <= algo.val_fraction < 1, "algo.val_fraction", algo.val_fraction, "in [0, 1)")
-        _check(algo.patience >= 1, "algo.patience", algo.patience, ">= 1 epoch")
-        return
-    _check(algo.episodes >= 1, "algo.episodes", algo.episodes, ">= 1 training episode")
-    _check(algo.episodes_per_iter >= 1, "algo.episodes_per_iter", algo.episodes_per_iter, ">= 1")
-    _check(algo.ppo_epochs >= 1, "algo.ppo_epochs", algo.ppo_epochs, ">= 1")
-    _check(algo.minibatch_size >= 1, "algo.minibatch_size", algo.minibatch_size, ">= 1")
-    _check(algo.max_grad_norm > 0, "algo.max_grad_norm", algo.max_grad_norm, "> 0")
-    _check(0 <= algo.loss.gamma < 1, "algo.loss.gamma", algo.loss.gamma, "in [0, 1)")
-    if algo.name == "gail":
-        _check(algo.discriminator_iters >= 1, "algo.discriminator_iters (K)", algo.discriminator_iters,
-               ">= 1 (the paper: 100-500)")
-        _check(algo.policy_buffer >= 0, "algo.policy_buffer", algo.policy_buffer, ">= 0 transitions")
-        _check(algo.bc_warm_start_epochs >= 0, "algo.bc_warm_start_epochs", algo.bc_warm_start_epochs,
-               ">= 0")
-        from peg_torchrl.objectives import REWARD_FORMS
-
-        _check(algo.loss.reward_form in REWARD_FORMS, "algo.loss.reward_form", algo.loss.reward_form,
-               f"one of {REWARD_FORMS}")
-        _check(algo.loss.gradient_penalty >= 0, "algo.loss.gradient_penalty", algo.loss.gradient_penalty,
-               ">= 0")
+        validate_mapping(cfg.demos, ScriptedDemosConfig, "demos", ConfigError)
 
 
 # --- seeds and RNG states ------------------------------------------------------------------

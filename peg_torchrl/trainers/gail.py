@@ -54,8 +54,7 @@ class GAILTrainer(PPOTrainer):
     def _build_losses(self) -> None:
         from hydra.utils import instantiate
 
-        self.gail = instantiate(self.cfg.loss)(self.actor, self.critic, self.discriminator)
-        self.loss, self.advantage = self.gail.generator, self.gail.advantage
+        self.gail = self.ppo = instantiate(self.cfg.loss)(self.actor, self.critic, self.discriminator)
         self.optim = torch.optim.Adam(self.gail.generator_parameters(), lr=self.cfg.lr)
         self.optim_d = torch.optim.Adam(self.gail.discriminator_parameters(), lr=self.cfg.discriminator_lr)
 
@@ -88,10 +87,6 @@ class GAILTrainer(PPOTrainer):
             self.optim_d.step()
             rows.append({k: float(out[k].detach()) for k in DISC_LOG_KEYS if k in out.keys()})
         return mean_metrics(rows)
-
-    def relabel(self, rollout: TensorDictBase) -> TensorDictBase:
-        """Discriminator reward instead of the task reward, then GAE."""
-        return self.gail.relabel(rollout)
 
     def iteration(self, iteration: int) -> dict:
         extra = self.warm_start() if not self.warm_started else {}

@@ -11,10 +11,7 @@ from tensordict import TensorDictBase
 from torchrl.data import TensorDictReplayBuffer, TensorStorage
 from torchrl.data.replay_buffers import ImmutableDatasetWriter, SamplerWithoutReplacement
 from torchrl.envs import EnvBase
-from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.value import GAE
 
-from peg_torchrl.objectives import total_ppo_loss
 from peg_torchrl.trainers.common import episode_seed, episode_stats, flatten_valid, rollout_episodes
 
 PPO_LOG_KEYS = ("loss_objective", "loss_critic", "loss_entropy", "entropy", "clip_fraction", "kl_approx")
@@ -53,13 +50,10 @@ class PPOTrainer:
                      ("next", "reward"), ("next", "done"), ("next", "terminated"), ("next", "truncated")]
 
     def _build_losses(self) -> None:
-        loss = self.cfg.loss
-        self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=loss.clip_epsilon,
-                                entropy_coeff=loss.entropy_coeff, critic_coeff=loss.critic_coeff,
-                                loss_critic_type=loss.loss_critic_type,
-                                normalize_advantage=loss.normalize_advantage)
-        self.advantage = GAE(gamma=loss.gamma, lmbda=loss.lmbda, value_network=self.critic)
-        self.optim = torch.optim.Adam(self.loss.parameters(), lr=self.cfg.lr)
+        from hydra.utils import instantiate
+
+        self.ppo = instantiate(self.cfg.loss)(self.actor, self.critic)  # objectives.PPO
+        self.optim = torch.optim.Adam(self.ppo.generator_parameters(), lr=self.cfg.lr)
 
     # --- one iteration ----------------------------------------------------------------------
     def collect(self, iteration: int) -> TensorDictBase:
@@ -72,12 +66,11 @@ class PPOTrainer:
 
     def relabel(self, rollout: TensorDictBase) -> TensorDictBase:
         """Rewards and GAE (advantage, value target) on ``[B, T]``."""
-        with torch.no_grad():
-            return self.advantage(rollout)
+        return self.ppo.relabel(rollout)
 
     def ppo_update(self, batch: TensorDictBase) -> dict:
         """``ppo_epochs`` passes over ``batch`` ``[N]`` in minibatches; mean losses."""
-        params = list(self.loss.parameters())
+        params = self.ppo.generator_parameters()
         n = batch.batch_size[0]
         rb = TensorDictReplayBuffer(storage=TensorStorage(batch.clone()), sampler=SamplerWithoutReplacement(),
                                     writer=ImmutableDatasetWriter(),
@@ -85,8 +78,8 @@ class PPOTrainer:
         per_epoch = math.ceil(n / rb._batch_size)
         rows = []
         for _ in range(self.cfg.ppo_epochs * per_epoch):
-            out = self.loss(rb.sample())
-            total = total_ppo_loss(out)
+            out = self.ppo.generator_loss(rb.sample())
+            total = out.get("loss_generator")
             self.optim.zero_grad()
             total.backward()
             torch.nn.utils.clip_grad_norm_(params, self.cfg.max_grad_norm)
