@@ -16,8 +16,33 @@ from peg_torchrl.conf_schema import register
 register()
 
 
+#: Overrides whose key moved: old key -> its new spelling (refused with that message).
+RENAMED = {"discriminator.absorbing": "algo.loss.absorbing (the GAIL loss builds the discriminator's "
+                                      "absorbing input from it)"}
+
+
+def check_renamed(prog: str, argv: list[str]) -> None:
+    """Exit 2 naming the new spelling when a command-line override uses a moved key."""
+    for arg in argv:
+        key = arg.split("=", 1)[0].lstrip("+~")
+        if key in RENAMED:
+            print(f"{prog}: {key} is now {RENAMED[key]}", file=sys.stderr)
+            raise SystemExit(2)
+
+
+def _with_renames(prog: str, app):
+    """``app`` (a Hydra main) after :func:`check_renamed` on the command line."""
+
+    def main():
+        check_renamed(prog, sys.argv[1:])
+        return app()
+
+    main.__doc__ = app.__doc__
+    return main
+
+
 @hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="eval")
-def eval_main(cfg: DictConfig) -> dict:
+def _eval_app(cfg: DictConfig) -> dict:
     """``peg-eval``: run a policy (``policy=scripted|push|random`` or ``checkpoint=PATH``)
     on the task; print and save success rate, insertion times, jams, forces and
     penetration (JSON and Markdown), figures and optionally a video (``video=true``);
@@ -67,7 +92,7 @@ def _write_json(path: Path, data: dict) -> None:
 
 
 @hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="collect")
-def collect_main(cfg: DictConfig) -> dict:
+def _collect_app(cfg: DictConfig) -> dict:
     """``peg-collect``: :func:`collect` into the Hydra run directory."""
     return collect(cfg, Path(HydraConfig.get().runtime.output_dir))
 
@@ -144,7 +169,7 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
 
 
 @hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="config")
-def train_main(cfg: DictConfig) -> dict:
+def _train_app(cfg: DictConfig) -> dict:
     """Train GAIL (default), BC or PPO (``algo=...``); ``resume=RUN_DIR`` continues a run.
     Prints the trained policy's success rate and insertion time on held-out starts."""
     from hydra.utils import get_original_cwd
@@ -159,3 +184,8 @@ def train_main(cfg: DictConfig) -> dict:
 
         return objective_value(result, cfg.objective)
     return result
+
+
+eval_main = _with_renames("peg-eval", _eval_app)
+collect_main = _with_renames("peg-collect", _collect_app)
+train_main = _with_renames("peg-train", _train_app)

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_module
@@ -77,3 +78,9 @@ def test_wilson_interval_against_hand_computed_values():
     assert wilson_interval(20, 20) == (pytest.approx(0.8389, abs=1e-4), 1.0)
     with pytest.raises(ValueError, match="n=0"):
         wilson_interval(0, 0)
+
+
+def test_a_moved_override_fails_naming_its_new_spelling():
+    out = subprocess.run([str(Path(sys.executable).parent / "peg-train"), "discriminator.absorbing=true"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "discriminator.absorbing is now algo.loss.absorbing" in out.stderr

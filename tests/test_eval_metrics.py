@@ -119,11 +119,11 @@ def test_batched_evaluation_runs_the_starts_of_the_sequential_one():
 
 
 def test_first_per_sim_keeps_first_episodes_in_sim_order_and_stops_stepping_them():
-    # Sim 0's episode is cut at 10 steps (its dm_control step limit); sims 1, 2 run to 0.3 s.
+    # Sim 0's episode is cut at 10 steps (its task's step limit); sims 1, 2 run to 0.3 s.
     env = make_env(seed=0, clearance_um=50.0, num_envs=3, task={"geometry": {"hole_depth_mm": 3.0},
                                                                "episode": {"time_limit_s": 0.3}})
     sims = env.base_env.dm_envs
-    sims[0]._step_limit = 10  # dm_control counts steps against this: sim 0 ends after 0.1 s
+    sims[0].task.rules.max_steps = 10  # the episode rules count steps against this: 0.1 s
     results = run_episodes(env, make_policy("push", env), 2, first_per_sim=True)
     assert [r.steps for r in results] == [10, 30]  # sims 0 and 1, in that order; sim 2 ignored
     assert sims[0].physics.data.time < 0.15 and sims[1].physics.data.time >= 0.3 - 1e-9
