@@ -7,59 +7,43 @@ from __future__ import annotations
 
 from hydra.core.config_store import ConfigStore
 
-from peg_torchrl.collection.configs import (
-    CollectConfig,
-    KeyboardDeviceConfig,
-    ReplayDeviceConfig,
-    ScriptedDemosConfig,
-    SpaceMouseDeviceConfig,
-    TeleopDemosConfig,
-)
+from peg_torchrl import objectives
+from peg_torchrl.collection import configs as collection
 from peg_torchrl.envs.hardware import HardwareEnvConfig
 from peg_torchrl.envs.torchrl_env import SimEnvConfig
 from peg_torchrl.evaluation.configs import EvalConfig
 from peg_torchrl.modules.configs import ConvModelConfig, DiscriminatorConfig, MLPModelConfig
-from peg_torchrl.objectives import (
-    BCLossConfig,
-    DiscriminatorLossConfig,
-    DiscriminatorRewardConfig,
-    GAILLossConfig,
-    PPOLossConfig,
-)
-from peg_torchrl.trainers.configs import (
-    BCAlgoConfig,
-    CSVLoggerConfig,
-    GAILAlgoConfig,
-    PPOAlgoConfig,
-    TensorboardLoggerConfig,
-    TrainConfig,
-    WandbLoggerConfig,
-)
+from peg_torchrl.trainers.configs import ALGO_SCHEMAS, LOGGER_SCHEMAS, TrainConfig
+
+#: (group, choice) -> schema: ``conf/<group>/<choice>.yaml`` extends ``<choice>_schema``
+#: (no group: a primary config, ``conf/<name>.yaml``).
+SCHEMAS = {
+    (None, "eval"): EvalConfig,
+    (None, "collect"): collection.CollectConfig,
+    (None, "train"): TrainConfig,
+    ("env", "sim"): SimEnvConfig,
+    ("env", "hardware"): HardwareEnvConfig,
+    ("model", "conv"): ConvModelConfig,
+    ("model", "mlp"): MLPModelConfig,
+    ("discriminator", "mlp"): DiscriminatorConfig,
+    ("demos", "scripted"): collection.ScriptedDemosConfig,
+    ("demos", "teleop"): collection.TeleopDemosConfig,
+    ("device", "keyboard"): collection.KeyboardDeviceConfig,
+    ("device", "spacemouse"): collection.SpaceMouseDeviceConfig,
+    ("device", "replay"): collection.ReplayDeviceConfig,
+    **{("algo", name): node for name, node in ALGO_SCHEMAS.items()},
+    **{("logger", name): node for name, node in LOGGER_SCHEMAS.items()},
+    # the losses alone, for another project's config: defaults: [gail_loss_schema]
+    (None, "gail_loss"): objectives.GAILLossConfig,
+    (None, "ppo_loss"): objectives.PPOLossConfig,
+    (None, "bc_loss"): objectives.BCLossConfig,
+    (None, "discriminator_loss"): objectives.DiscriminatorLossConfig,
+    (None, "discriminator_reward"): objectives.DiscriminatorRewardConfig,
+}
 
 
 def register() -> None:
+    """Store every schema of :data:`SCHEMAS` in Hydra's ConfigStore as ``<choice>_schema``."""
     cs = ConfigStore.instance()
-    cs.store(name="eval_schema", node=EvalConfig)
-    cs.store(group="env", name="sim_schema", node=SimEnvConfig)
-    cs.store(group="model", name="conv_schema", node=ConvModelConfig)
-    cs.store(group="model", name="mlp_schema", node=MLPModelConfig)
-    cs.store(group="discriminator", name="mlp_schema", node=DiscriminatorConfig)
-    cs.store(name="collect_schema", node=CollectConfig)
-    cs.store(group="demos", name="scripted_schema", node=ScriptedDemosConfig)
-    cs.store(group="demos", name="teleop_schema", node=TeleopDemosConfig)
-    cs.store(group="device", name="keyboard_schema", node=KeyboardDeviceConfig)
-    cs.store(group="device", name="spacemouse_schema", node=SpaceMouseDeviceConfig)
-    cs.store(group="device", name="replay_schema", node=ReplayDeviceConfig)
-    cs.store(name="train_schema", node=TrainConfig)
-    cs.store(group="env", name="hardware_schema", node=HardwareEnvConfig)
-    cs.store(group="algo", name="gail_schema", node=GAILAlgoConfig)
-    cs.store(group="algo", name="bc_schema", node=BCAlgoConfig)
-    cs.store(group="algo", name="ppo_schema", node=PPOAlgoConfig)
-    cs.store(group="logger", name="csv_schema", node=CSVLoggerConfig)
-    cs.store(group="logger", name="tensorboard_schema", node=TensorboardLoggerConfig)
-    cs.store(group="logger", name="wandb_schema", node=WandbLoggerConfig)
-    # the losses alone, for a config of another project: defaults: [gail_loss_schema]
-    for name, node in (("gail_loss", GAILLossConfig), ("ppo_loss", PPOLossConfig), ("bc_loss", BCLossConfig),
-                       ("discriminator_loss", DiscriminatorLossConfig),
-                       ("discriminator_reward", DiscriminatorRewardConfig)):
-        cs.store(name=f"{name}_schema", node=node)
+    for (group, name), node in SCHEMAS.items():
+        cs.store(group=group, name=f"{name}_schema", node=node)

@@ -19,20 +19,7 @@ from peg_torchrl.collection.configs import ScriptedDemosConfig
 from peg_torchrl.envs.specs import unbatched_specs
 from peg_torchrl.evaluation import EpisodeResult, Summary
 from peg_torchrl.evaluation.metrics import evaluate_policy
-from peg_torchrl.trainers.configs import (
-    ALGOS,
-    LOGGERS,
-    BCAlgoConfig,
-    CSVLoggerConfig,
-    GAILAlgoConfig,
-    PPOAlgoConfig,
-    TensorboardLoggerConfig,
-    TrainConfig,
-    WandbLoggerConfig,
-)
-
-ALGO_SCHEMAS = {"gail": GAILAlgoConfig, "bc": BCAlgoConfig, "ppo": PPOAlgoConfig}
-LOGGER_SCHEMAS = {"csv": CSVLoggerConfig, "tensorboard": TensorboardLoggerConfig, "wandb": WandbLoggerConfig}
+from peg_torchrl.trainers.configs import ALGO_SCHEMAS, ALGOS, LOGGER_SCHEMAS, LOGGERS, TrainConfig
 
 
 class ConfigError(ValueError):

@@ -148,3 +148,8 @@ class TrainConfig:
     #: A dotted key of the run's result (``eval.success_rate``) that ``peg-train`` returns
     #: as a float, for sweepers that optimise it (``hydra/sweeper=optuna_gail``).
     objective: Optional[str] = None
+
+
+#: ``algo=<name>`` -> its schema; ``logger=<backend>`` -> its schema.
+ALGO_SCHEMAS = {"gail": GAILAlgoConfig, "bc": BCAlgoConfig, "ppo": PPOAlgoConfig}
+LOGGER_SCHEMAS = {"csv": CSVLoggerConfig, "tensorboard": TensorboardLoggerConfig, "wandb": WandbLoggerConfig}
