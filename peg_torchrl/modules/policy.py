@@ -177,7 +177,26 @@ class FlatWindowMLP(nn.Module):
         return self.net(x)
 
 
-class MLPWindowPolicy(FlatWindowMLP):
+class WindowHead(FlatWindowMLP):
+    """:class:`FlatWindowMLP` with the policy's and the critic's signature; a subclass sets
+    ``n_outputs`` (``None``: one per action) and ``last_layer_scale``."""
+
+    n_outputs: Optional[int] = None
+    last_layer_scale: float = 1.0
+
+    def __init__(
+        self,
+        observation_shape: Sequence[int],
+        n_actions: int = 4,
+        history: int = 4,
+        hidden: Sequence[int] = (64, 64),
+        activation: Activation = "tanh",
+    ):
+        super().__init__(observation_shape, n_actions, history, self.n_outputs or n_actions, hidden,
+                         activation, last_layer_scale=self.last_layer_scale)
+
+
+class MLPWindowPolicy(WindowHead):
     """Baseline policy: dense layers over the flattened window and the action history.
 
     Args:
@@ -194,13 +213,4 @@ class MLPWindowPolicy(FlatWindowMLP):
         torch.Size([3, 4])
     """
 
-    def __init__(
-        self,
-        observation_shape: Sequence[int],
-        n_actions: int = 4,
-        history: int = 4,
-        hidden: Sequence[int] = (64, 64),
-        activation: Activation = "tanh",
-    ):
-        super().__init__(observation_shape, n_actions, history, n_actions, hidden, activation,
-                         last_layer_scale=0.01)
+    last_layer_scale = 0.01  # near-uniform action probabilities at the start

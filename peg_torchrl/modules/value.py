@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
-from peg_torchrl.modules.common import Activation
-from peg_torchrl.modules.policy import FlatWindowMLP
+from peg_torchrl.modules.policy import WindowHead
 
 
-class ValueNet(FlatWindowMLP):
+class ValueNet(WindowHead):
     """State value ``V(s)`` from the flattened window and the action history.
 
     Args:
@@ -28,12 +25,4 @@ class ValueNet(FlatWindowMLP):
         torch.Size([5, 1])
     """
 
-    def __init__(
-        self,
-        observation_shape: Sequence[int],
-        n_actions: int = 4,
-        history: int = 4,
-        hidden: Sequence[int] = (64, 64),
-        activation: Activation = "tanh",
-    ):
-        super().__init__(observation_shape, n_actions, history, 1, hidden, activation)
+    n_outputs = 1
