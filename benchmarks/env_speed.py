@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torchrl.envs import DMControlWrapper  # noqa: E402
 
-from peg_torchrl.envs import ScriptedExpert, TaskConfig, load, make_env  # noqa: E402
+from peg_torchrl.envs import ScriptedExpert, SimTaskConfig, load, make_env  # noqa: E402
 
 
 def record_actions(seed: int, steps: int) -> list[int]:
@@ -171,7 +171,7 @@ def main(argv=None) -> int:
                         help="only raw mj_step, under MuJoCo option variants (ratios to the default)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    cfg = TaskConfig()
+    cfg = SimTaskConfig()
     actions = record_actions(args.seed, args.steps)
     seed = args.seed
     if args.mj_options:

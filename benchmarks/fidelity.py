@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from peg_torchrl.envs import ScriptedExpert, TaskConfig, load
+from peg_torchrl.envs import ScriptedExpert, SimTaskConfig, load
 from peg_torchrl.envs.actions import PegAction
 from peg_torchrl.evaluation import wilson_interval
 
@@ -58,7 +58,7 @@ class Job:
     def episode_key(self) -> str:
         """Identity of the simulated episode: cells with the same resolved task config
         (a sensitivity value equal to the default, say) share their episodes."""
-        config = dataclasses.asdict(TaskConfig.from_overrides(**dict(self.overrides)))
+        config = dataclasses.asdict(SimTaskConfig.from_overrides(**dict(self.overrides)))
         return json.dumps([config, self.seed, self.policy], sort_keys=True)
 
 
@@ -120,7 +120,7 @@ def summarize(rows: list[dict]) -> dict:
 def grid_jobs(n_default: int, n_other: int, default_tilt: float,
               clearances=CLEARANCES_UM, tilts=TILTS_DEG, sets=None, seeds=None) -> list[Job]:
     sets = dict(sets or {})
-    base = TaskConfig.from_overrides(**sets)
+    base = SimTaskConfig.from_overrides(**sets)
     dt = base.contact.timestep_s
     jobs = []
     for c, tilt, step in itertools.product(clearances, tilts, (dt, dt / 2)):
@@ -190,7 +190,7 @@ def main(argv=None) -> int:
                              "(cells report how many starts they have)")
     parser.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE",
                         help="task settings other than the package defaults for every cell "
-                             "(TaskConfig field names: --set timestep_s=0.00025 timeconst_s=0.001)")
+                             "(SimTaskConfig field names: --set timestep_s=0.00025 timeconst_s=0.001)")
     args = parser.parse_args(argv)
     if args.no_run and not args.rows:
         parser.error("--no-run needs --rows")
@@ -204,7 +204,7 @@ def main(argv=None) -> int:
         except json.JSONDecodeError:
             sets[name] = value
     try:
-        base = TaskConfig.from_overrides(**sets)
+        base = SimTaskConfig.from_overrides(**sets)
     except (TypeError, ValueError) as e:
         parser.error(f"--set: {e}")
 
