@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 import torch
-from conftest import retry_on_load
+from realtime_peers import counters, emulator_process, proxy_process, watchdog_trips_ms
 from torchrl.envs.utils import check_env_specs
 
 from peg_torchrl.emulator import EmulatorConfig, RobotEmulator
@@ -97,19 +97,17 @@ def test_same_seed_same_trajectory_as_the_simulated_env(emulator):
         env.close()
 
 
-@retry_on_load()
+#: The emulator's task as peg-robot-emulator overrides (TASK).
+EMULATOR_TASK = ("clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5")
+
+
 def test_a_full_episode_in_real_time():
     # The emulator as its own process, as on the robot: an emulator thread in this process
-    # shares the interpreter lock with the PC's 100 Hz loop and can be starved of it.
-    from test_hardware_cli import start_emulator, stop
-
-    proc, port = start_emulator("clearance_um=50", "task.geometry.hole_depth_mm=3",
-                                "task.episode.time_limit_s=0.4")
-    try:
-        # A loose watchdog: on this VM a reply now and then comes 100+ ms late even when the
-        # machine is idle (under investigation); pacing is what this test checks, the 30 ms
-        # watchdog is checked by the cut-link tests.
-        env = hw_env(port, link={"realtime": True, "watchdog_periods": 100}, task={"time_limit_s": 0.4})
+    # would share the interpreter lock with the PC's 100 Hz loop that this test times.
+    with emulator_process(*EMULATOR_TASK[:2], "task.episode.time_limit_s=0.4") as emu:
+        # A loose watchdog: pacing is what this test checks; the 30 ms watchdog is checked by
+        # the cut-link tests.
+        env = hw_env(emu.port, link={"realtime": True, "watchdog_periods": 100}, task={"time_limit_s": 0.4})
         try:
             t = time.monotonic()
             td = env.rollout(1000, expert(), break_when_any_done=True)
@@ -121,9 +119,7 @@ def test_a_full_episode_in_real_time():
             assert env.base_env.link.stats.missed <= 2
         finally:
             env.close()
-    finally:
-        code, _, err = stop(proc)
-    assert code == 0, err
+    assert emu.returncode == 0, emu.stderr
 
 
 def test_ten_times_the_force_limit_is_clamped_before_sending(emulator):
@@ -177,40 +173,39 @@ def test_actions_outside_the_action_space_are_refused_before_sending(emulator):
         wrench.close()
 
 
-@retry_on_load()
 def test_cut_link_trips_both_watchdogs_then_reset_rearms():
-    with RobotEmulator(task_config(), EmulatorConfig(port=0)) as emu, FaultProxy(emu.address) as proxy:
-        env = make_hardware_env(0, host="127.0.0.1", port=proxy.address[1], task=task_config(),
+    # the emulator and the proxy in their own processes: the watchdog times measured here are
+    # the link's, not this process's scheduling of their threads
+    with emulator_process(*EMULATOR_TASK) as emu, proxy_process(emu.port) as proxy:
+        env = make_hardware_env(0, host="127.0.0.1", port=proxy.port, task=task_config(),
                                 link={"realtime": True})
         try:
             td = env.reset()
             policy = expert()
-            for _ in range(5):  # few steps at the 30 ms watchdog: a loaded machine may trip it too
+            for _ in range(5):
                 td = env.step(policy(td))["next"]
-            proxy.cut()
+            cut_at_ns = int(proxy.command("cut"))
             with pytest.raises(LinkLost, match="no valid reply.*safe-stop sent"):
                 for _ in range(50):
                     td = env.step(policy(td))["next"]
             link = env.base_env.link
-            cut_to_stop_ms = (link.lost_at_ns - proxy.cut_at_ns) / 1e6
+            cut_to_stop_ms = (link.lost_at_ns - cut_at_ns) / 1e6
             assert cut_to_stop_ms <= 45.0, cut_to_stop_ms  # 30 ms watchdog + scheduling slack
-            time.sleep(0.1)
-            assert emu.state == ControllerState.WATCHDOG_HOLD  # the safe-stop could not arrive
-            trip_ms = (emu.events.watchdog_trips_ns[0] - emu.events.last_command_ns) / 1e6
-            assert 25.0 <= trip_ms <= 60.0, trip_ms
-            assert np.allclose(emu.physics.wrench_command(), 0.0)
-            proxy.restore()
+            time.sleep(0.1)  # the emulator's watchdog trips meanwhile (the safe-stop cannot arrive)
+            assert proxy.command("restore").strip() == "restored"
             td = env.reset()  # re-arms the controller
             td = env.step(policy(td))["next"]
-            assert emu.state == ControllerState.RUNNING and not bool(td["done"])
+            assert link.last_state.state == ControllerState.RUNNING and not bool(td["done"])
         finally:
             env.close()
+    trips = watchdog_trips_ms(emu.stderr)
+    assert len(trips) == 1 and 25.0 <= trips[0] <= 60.0, emu.stderr
+    assert "holding, wrench zeroed" in emu.stderr and counters(emu.stdout)["watchdog_trips"] == 1
 
 
-@retry_on_load()
 def test_controller_watchdog_when_the_pc_stalls():
-    with RobotEmulator(task_config(), EmulatorConfig(port=0)) as emu:
-        env = make_hardware_env(0, host="127.0.0.1", port=emu.address[1], task=task_config(),
+    with emulator_process(*EMULATOR_TASK) as emu:
+        env = make_hardware_env(0, host="127.0.0.1", port=emu.port, task=task_config(),
                                 link={"realtime": True})
         try:
             td = env.reset()
@@ -220,10 +215,10 @@ def test_controller_watchdog_when_the_pc_stalls():
             time.sleep(0.1)  # the PC stalls for 10 periods
             with pytest.raises(LinkLost, match="controller's watchdog tripped"):
                 env.step(policy(td))
-            assert wait_for(lambda: emu.state == ControllerState.SAFE_STOPPED)  # the safe-stop lands
-            assert emu.counts["watchdog_trips"] == 1
         finally:
             env.close()
+    assert "SAFE-STOP from the PC" in emu.stderr  # the PC's safe-stop landed
+    assert counters(emu.stdout)["watchdog_trips"] == 1
 
 
 FAULTS = {

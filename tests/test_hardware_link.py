@@ -8,7 +8,7 @@ import threading
 import time
 
 import pytest
-from conftest import retry_on_load
+from realtime_peers import fake_controller_process
 
 from peg_torchrl.robot.config import LinkConfig
 from peg_torchrl.robot.link import ControllerLink, ControllerRefused, ControllerUnreachable, LinkLost
@@ -235,9 +235,10 @@ def test_mismatched_control_period_is_refused():
             link.start()
 
 
-@retry_on_load()
 def test_realtime_loop_runs_at_100_hz():
-    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
+    # the controller in its own process: a thread here would share the interpreter lock with
+    # the loop this test times
+    with fake_controller_process() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
         link.start()
         t = time.monotonic()
         for _ in range(50):
@@ -248,9 +249,8 @@ def test_realtime_loop_runs_at_100_hz():
         assert 85.0 <= s["loop_rate_hz"] <= 102.0, s["loop_rate_hz"]
 
 
-@retry_on_load()
 def test_late_loop_counts_an_overrun_and_an_idle_gap_does_not():
-    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
+    with fake_controller_process() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
         link.start()
         for _ in range(3):
             link.exchange(Mode.RUN)
