@@ -20,7 +20,6 @@ from peg_torchrl.data import read_demos
 from peg_torchrl.envs import ScriptedExpert, load, make_env
 from peg_torchrl.trainers import load_checkpoint, train
 from peg_torchrl.trainers.common import build_env
-from peg_torchrl.trainers.run import prepare_demos
 
 register()
 
@@ -116,4 +115,3 @@ def test_env_built_from_config_matches_make_env():
     a = build_env(cfg, seed=3).reset()
     b = make_env(seed=3, clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5).reset()
     assert torch.equal(a["observation"], b["observation"])
-    assert callable(prepare_demos)

@@ -10,21 +10,18 @@ from __future__ import annotations
 
 import torch
 
+from peg_torchrl.envs.contract import RAW_OBS_SHAPES
+
 #: Version of the dataset layout this package writes and reads (``meta.json``).
 SCHEMA_VERSION = 1
 #: ``meta.json["format"]``: tells a dataset directory from any other directory.
 FORMAT_NAME = "peg-torchrl-demos"
 SOURCES = ("scripted", "teleop", "hardware")
 
-#: Raw observations of the task, stored at the root (step t) and under ``"next"`` (t + 1).
+#: Raw observations of the task (the contract's, as the env gives them: float32), stored at
+#: the root (step t) and under ``"next"`` (t + 1).
 OBSERVATION_FIELDS: dict[str, tuple[tuple[int, ...], torch.dtype]] = {
-    "pose": ((6,), torch.float32),
-    "wrench": ((6,), torch.float32),
-    "depth": ((1,), torch.float32),
-    "commanded_wrench": ((6,), torch.float32),
-    "penetration_um": ((1,), torch.float32),
-    "physics_error": ((1,), torch.float32),
-}
+    key: (shape, torch.float32) for key, shape in RAW_OBS_SHAPES.items()}
 _FLAGS = {name: ((1,), torch.bool) for name in ("done", "terminated", "truncated")}
 
 #: Every stored field: key -> (shape per step, dtype).

@@ -10,6 +10,7 @@ import numpy as np
 from dm_env import specs
 
 from peg_torchrl.envs.config import ActionConfig
+from peg_torchrl.envs.contract import wrench_bounds
 
 
 class PegAction(enum.IntEnum):
@@ -44,9 +45,8 @@ class WrenchMapping:
         self._kick = config.wiggle_torque_std_nm * math.sqrt(1.0 - decay * decay)
         self._axes = np.array([1.0, 1.0, 1.0 if config.wiggle_yaw else 0.0])
         self.wiggle = np.zeros(3)
-        f, t = config.max_force_n, config.max_torque_nm
-        self._low = np.array([-f, -f, -f, -t, -t, -t])
-        self._high = -self._low
+        self._high = wrench_bounds(config)
+        self._low = -self._high
         table = np.zeros((N_ACTIONS, 6))
         table[:, 2] = np.where(ACTION_PUSHES, -config.push_force_n, config.retract_force_n)
         self._base = table
