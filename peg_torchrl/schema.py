@@ -8,7 +8,7 @@ imported: the schemas sit beside their classes in every layer.
 
 Example:
     >>> def make_net(spec, *, hidden=(64, 64), activation: str = "tanh"): ...
-    >>> NetConfig = signature_config(make_net, partial=True, exclude=("spec",))
+    >>> NetConfig = signature_config(make_net, name="NetConfig", partial=True, exclude=("spec",))
     >>> NetConfig()
     NetConfig(_target_='peg_torchrl.schema.make_net', _partial_=True, hidden=[64, 64], activation='tanh')
 """
@@ -18,6 +18,7 @@ from __future__ import annotations
 import collections.abc
 import dataclasses
 import inspect
+import types
 import typing
 from typing import Any, Optional, Union
 
@@ -32,7 +33,7 @@ def _field_type(annotation: Any) -> Any:
     origin, args = typing.get_origin(annotation), typing.get_args(annotation)
     if annotation in _SCALARS or dataclasses.is_dataclass(annotation):
         return annotation
-    if origin is Union or (origin is not None and type(annotation).__name__ == "UnionType"):
+    if origin in (Union, types.UnionType):
         rest = [a for a in args if a is not type(None)]
         if len(rest) == 1 and _field_type(rest[0]) is not Any:
             return Optional[_field_type(rest[0])]
