@@ -87,7 +87,7 @@ def bench_dm_control(actions, seed) -> float:
     return time_loop(run, len(actions))
 
 
-def bench_torchrl(actions, seed, batch, transforms=True, wrapper=False) -> float:
+def bench_torchrl(actions, seed, batch, transforms=True, wrapper=False, workers=1) -> float:
     if wrapper:
         env = DMControlWrapper(load(seed=seed, time_limit_s=1e6))
         from torchrl.envs import TransformedEnv
@@ -98,12 +98,11 @@ def bench_torchrl(actions, seed, batch, transforms=True, wrapper=False) -> float
             env = TransformedEnv(env, make_transforms())
     else:
         env = make_env(seed=seed, num_envs=None if batch == 1 else batch, time_limit_s=1e6,
-                       transforms=transforms)
+                       transforms=transforms, workers=workers)
         # Every simulation of the batch replays the same start and wiggle stream as the
         # dm_control loop, so all loops simulate the same contacts.
         base = env.base_env if transforms else env
-        for dm_env in base.dm_envs:
-            dm_env.task._random = np.random.RandomState(seed)
+        base.simulations.rngs = [np.random.RandomState(seed) for _ in range(batch)]
     td = env.reset()
     eye = torch.eye(4, dtype=torch.int64)
     shape = env.action_spec.shape

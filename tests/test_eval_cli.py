@@ -135,6 +135,8 @@ def test_policy_settings_are_adopted_when_not_set(run_dir, tmp_path):
     (["policy=checkpoint"], "policy=checkpoint needs checkpoint=PATH"),
     (["compare_untrained=true"], "compare_untrained=true needs checkpoint=PATH"),
     (["n_episodes=0"], "n_episodes=0 is invalid"),
+    (["env.workers=0"], r"env.workers=0 is invalid: expected 'auto' or an int in 1\.\.1"),
+    (["env.num_envs=4", "env.workers=5"], r"env.workers=5 is invalid: expected 'auto' or an int in 1\.\.4"),
 ])
 def test_bad_eval_values_fail_naming_the_setting(tmp_path, overrides, match):
     with pytest.raises(EvalConfigError, match=match):

@@ -119,15 +119,15 @@ def test_batched_evaluation_runs_the_starts_of_the_sequential_one():
 
 
 def test_first_per_sim_keeps_first_episodes_in_sim_order_and_stops_stepping_them():
-    # Sim 0's episode is cut at 10 steps (its task's step limit); sims 1, 2 run to 0.3 s.
+    # Sims 0 and 1 run to the 0.3 s limit; sim 2 is not needed.
     env = make_env(seed=0, clearance_um=50.0, num_envs=3, task={"geometry": {"hole_depth_mm": 3.0},
                                                                "episode": {"time_limit_s": 0.3}})
-    sims = env.base_env.dm_envs
-    sims[0].task.rules.max_steps = 10  # the episode rules count steps against this: 0.1 s
+    sims = env.base_env.simulations
     results = run_episodes(env, make_policy("push", env), 2, first_per_sim=True)
-    assert [r.steps for r in results] == [10, 30]  # sims 0 and 1, in that order; sim 2 ignored
-    assert sims[0].physics.data.time < 0.15 and sims[1].physics.data.time >= 0.3 - 1e-9
-    assert sims[2].physics.data.time == 0.0  # not stepped beyond its reset: it was not needed
+    assert [r.steps for r in results] == [30, 30]  # sims 0 and 1, in that order; sim 2 ignored
+    time_s = sims.time_s()
+    assert time_s[0] == pytest.approx(0.3) and time_s[1] == pytest.approx(0.3)
+    assert time_s[2] == 0.0  # not stepped beyond its reset: it was not needed
     with pytest.raises(ValueError, match="n_episodes=4 is invalid with first_per_sim"):
         run_episodes(env, make_policy("push", env), 4, first_per_sim=True)
 
@@ -161,14 +161,17 @@ def test_contact_force_matches_the_constraint_forces():
     env = make_env(seed=1, clearance_um=50.0, task={"geometry": {"hole_depth_mm": 3.0}})
     policy = make_policy("push", env)
     td = env.reset()
-    physics = env.base_env.dm_envs[0].physics
     seen = 0
     for _ in range(150):
         td = env.step(policy(td))
+        physics = env.base_env.physics  # the simulation's MjData now
         data = physics.data.ptr
         if data.ncon:
             expected = float(np.abs(data.efc_force[data.contact.efc_address[:data.ncon]]).sum())
             assert contact_normal_force_n(physics) == pytest.approx(expected, rel=1e-9)
+            # the contact sensor the batched simulations read gives the same force
+            assert env.base_env.simulations.contact_normal_force_n()[0] == pytest.approx(expected, rel=1e-9)
+            assert physics.contact_normal_force_n() == pytest.approx(expected, rel=1e-9)
             seen += 1
         td = td["next"]
     assert seen > 0

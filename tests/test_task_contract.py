@@ -80,7 +80,8 @@ def test_three_envs_replay_a_recording_with_the_same_flags_and_insertion_time(sc
 
     sim = make_env(seed, transforms=False, **{**TASK, **extra})
     sim_flags = replay_torchrl(sim, actions)
-    sim_time = sim.dm_envs[0].task.insertion_time_s
+    sim_time = float(sim.simulations.insertion_time_s[0])
+    sim_time = None if np.isnan(sim_time) else sim_time
 
     task = SimTaskConfig.from_overrides(**{**TASK, **extra})
     with RobotEmulator(task, EmulatorConfig(port=0, watchdog_periods=100)) as emu:

@@ -103,6 +103,10 @@ def test_typos_unknown_names_and_wrong_types_fail_at_composition(override, error
     ("algo.episodes=0", r"algo.episodes=0 is invalid"),
     ("algo=bc algo.lr=-1", r"algo.lr=-1.0 is invalid"),
     ("eval.batch=0", r"eval.batch=0 is invalid: expected an integer >= 1 simulations"),
+    ("env.workers=0", r"env.workers=0 is invalid: expected 'auto' or an int in 1\.\.4 "),
+    ("env.workers=-1", r"env.workers=-1 is invalid: expected 'auto' or an int in 1\.\.4 "),
+    ("env.workers=5", r"env.workers=5 is invalid: expected 'auto' or an int in 1\.\.4 \(at most one thread"),
+    ("env.workers=many", r"env.workers='many' is invalid"),
     ("algo.loss.lmbda=1.5", r"algo.loss.lmbda=1.5 is invalid: expected in \[0, 1\]"),
     ("checkpoint.keep=0", r"checkpoint.keep=0 is invalid: expected an integer >= 1 checkpoints"),
     ("demos.label=noisy", r"demos.label='noisy' is invalid: expected one of \('executed', 'intended'\)"),
@@ -363,8 +367,7 @@ def test_rollout_keeps_each_simulations_first_episode_and_stops_stepping_it():
         assert done[b, n - 1] and not done[b, : n - 1].any()
         assert out["next", "step_count"][b, n - 1].item() == n
         # a finished simulation is not stepped on: its physics clock stopped at its end
-        sim = env.base_env.dm_envs[b]
-        assert sim.physics.data.time == pytest.approx(n * 0.01)
+        assert env.base_env.simulations.time_s()[b] == pytest.approx(n * 0.01)
     assert bool(out["next", "terminated"][mask].sum() == 3)  # all three inserted
 
 

@@ -56,35 +56,43 @@ class EpisodeRules:
         self.step_reward = -e.time_cost_per_s * e.control_timestep_s
         self.success_bonus = e.success_bonus
 
-    def failed(self, fault: bool, penetration_um: float = 0.0) -> bool:
+    # Every rule takes scalars or arrays (one entry per simulation of a batch) and applies
+    # the same IEEE operations to either: the dm_control task, the batched simulations
+    # and the robot env get bit-identical results.
+    def failed(self, fault, penetration_um=0.0):
         """A physics failure ends the episode: ``fault`` (solver failure, controller fault,
         safety stop) or a wall penetration above ``max_penetration_um``."""
-        return fault or penetration_um > self.max_penetration_um
+        return np.logical_or(fault, np.greater(penetration_um, self.max_penetration_um))
 
-    def succeeded(self, depth_mm: float, failed: bool) -> bool:
+    def succeeded(self, depth_mm, failed):
         """Success: the tip at ``success_depth_mm`` or deeper, without a failure."""
-        return not failed and depth_mm >= self.success_depth_mm
+        return np.logical_and(np.logical_not(failed), np.greater_equal(depth_mm, self.success_depth_mm))
 
-    def reward(self, success: bool) -> float:
+    def reward(self, success):
         """Task reward of one step: ``-time_cost_per_s * dt``, plus the bonus on success."""
-        return self.step_reward + (self.success_bonus if success else 0.0)
+        return self.step_reward + np.where(success, self.success_bonus, 0.0)
 
-    def end(self, steps: int, success: bool, failed: bool) -> tuple[bool, bool]:
+    def end(self, steps, success, failed):
         """``(terminated, truncated)`` after ``steps`` control steps: truncated at the time
         limit (also when it coincides with success, as dm_control does), terminated on
         success, truncated on a failure."""
-        if steps >= self.max_steps:
-            return False, True
-        return success, (not success) and failed
+        at_limit = np.greater_equal(steps, self.max_steps)
+        terminated = np.logical_and(np.logical_not(at_limit), success)
+        truncated = np.logical_or(at_limit, np.logical_and(np.logical_not(success), failed))
+        return terminated, truncated
 
-    def insertion_time_s(self, steps: int) -> float:
+    def insertion_time_s(self, steps):
         """Time to success after ``steps`` control steps, s."""
         return steps * self.dt
 
 
-def depth_mm(z_mm: float) -> float:
-    """Insertion depth of the tip at height ``z_mm`` (hole frame), mm: 0 while above."""
-    return max(0.0, -z_mm)
+def depth_mm(z_mm):
+    """Insertion depth of the tip at height ``z_mm`` (hole frame), mm: 0 while above
+    (a scalar, or an array of them)."""
+    if np.ndim(z_mm) == 0:
+        return max(0.0, -z_mm)
+    depth = np.negative(z_mm)
+    return np.where(depth > 0.0, depth, 0.0)  # what max(0.0, -z) gives, -0.0 included
 
 
 def raw_observation(pose, wrench, commanded_wrench, penetration_um: float,

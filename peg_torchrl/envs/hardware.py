@@ -184,12 +184,12 @@ class HardwareEnv(EnvBase):
         self._state = st
         self._steps += 1
         rules = self.rules
-        failed = rules.failed(fault)
-        success = rules.succeeded(depth_mm(st.pose[2]), failed)
+        failed = bool(rules.failed(fault))
+        success = bool(rules.succeeded(depth_mm(st.pose[2]), failed))
         if success:
             self.insertion_time_s = rules.insertion_time_s(self._steps)
-        reward = rules.reward(success)
-        terminated, truncated = rules.end(self._steps, success, failed)
+        reward = float(rules.reward(success))
+        terminated, truncated = (bool(v) for v in rules.end(self._steps, success, failed))
         if terminated or truncated:
             if stopped is None:
                 self._hold()

@@ -73,7 +73,25 @@ def build_mjcf(config: SimTaskConfig) -> mjcf.RootElement:
     else:
         _add_round_hole(root.worldbody, config)
     _add_peg(root, config)
+    _add_contact_sensor(root)
     return root
+
+
+#: Data of each slot of the ``peg_contacts`` sensor: the number of peg contacts found, the
+#: contact force in the contact frame (normal first), N, and the signed distance, m.
+CONTACT_SLOT = ("found", "force_normal", "force_tangent1", "force_tangent2", "dist")
+#: Contacts one peg–block geom pair can make (box–box: the 4 corners of a face on each side).
+CONTACTS_PER_GEOM = 8
+
+
+def _add_contact_sensor(root: mjcf.RootElement) -> None:
+    """A ``contact`` sensor over every contact of the peg, deepest first: the penetration and
+    the contact forces as sensor readings, which ``mujoco.batch`` exposes for every
+    simulation (its contact lists cannot be bound). ``CONTACTS_PER_GEOM`` slots per block
+    geom; the ``found`` count tells when a reading holds fewer contacts than there were."""
+    blocks = [geom for geom in root.find_all("geom") if geom.name.startswith(HOLE_PREFIX)]
+    root.sensor.add("contact", name="peg_contacts", body1=root.find("body", "peg"),
+                    data="found force dist", reduce="mindist", num=CONTACTS_PER_GEOM * len(blocks))
 
 
 def _box(parent, name, center_mm, half_mm, euler=None):

@@ -10,9 +10,37 @@ from mujoco import mjtWarning
 
 from peg_torchrl.envs.model import JOINTS
 
-_FAILURE_WARNINGS = np.array(
+#: The MuJoCo warnings that mean the physics failed (MuJoCo resets the state after them).
+FAILURE_WARNINGS = np.array(
     [int(mjtWarning.mjWARN_BADQACC), int(mjtWarning.mjWARN_BADQPOS), int(mjtWarning.mjWARN_BADQVEL)]
 )
+
+
+def rpy_deg(xmat) -> tuple[float, float, float]:
+    """Roll, pitch, yaw (R = Rz·Ry·Rx), degrees, of a row-major rotation matrix (9,).
+    Scalar math: ~5x faster than numpy on one matrix, and the one definition both the
+    dm_control task and the batched simulations use (bit-identical poses)."""
+    r = xmat.tolist()
+    return (math.degrees(math.atan2(r[7], r[8])),
+            math.degrees(math.asin(min(1.0, max(-1.0, -r[6])))),
+            math.degrees(math.atan2(r[3], r[0])))
+
+
+def penetration_um(contacts: np.ndarray) -> np.ndarray:
+    """Deepest contact penetration, µm (0 without contacts), from ``peg_contacts`` sensor
+    readings ``(..., slots, 5)`` (:data:`~peg_torchrl.envs.model.CONTACT_SLOT`)."""
+    found, dist = contacts[..., 0, 0], contacts[..., 0, 4]
+    depth = -1e6 * dist
+    return np.where((found > 0) & (depth > 0.0), depth, 0.0)  # max(0, -1e6 dist) when found
+
+
+def contact_normal_force_n(contacts: np.ndarray) -> np.ndarray:
+    """Total normal force of the peg's contacts, N, from ``peg_contacts`` readings
+    ``(..., slots, 5)`` (the slots hold the first ``found`` contacts, deepest first)."""
+    slots = contacts.shape[-2]
+    found = contacts[..., 0, 0]
+    used = np.arange(slots) < found[..., None]
+    return np.where(used, np.abs(contacts[..., 1]), 0.0).sum(-1)
 
 
 class PegInHolePhysics(mujoco.Physics):
@@ -32,8 +60,10 @@ class PegInHolePhysics(mujoco.Physics):
         self._qpos_adr = np.array([model.joint(j).qposadr[0] for j in JOINTS])
         self._target_ctrl = np.array([model.actuator(f"impedance_{j}").id for j in JOINTS])
         self._wrench_ctrl = np.array([model.actuator(f"wrench_{j}").id for j in JOINTS])
+        sensor = model.sensor("peg_contacts")
+        self._contacts = slice(sensor.adr[0], sensor.adr[0] + sensor.dim[0])
         self._warnings_cause_exception = False
-        self._warning_count = np.zeros(len(_FAILURE_WARNINGS), dtype=np.int64)
+        self._warning_count = np.zeros(len(FAILURE_WARNINGS), dtype=np.int64)
 
     # --- pose -----------------------------------------------------------------------
     def tip_position_mm(self) -> np.ndarray:
@@ -45,10 +75,7 @@ class PegInHolePhysics(mujoco.Physics):
         return np.array(self._rpy_deg())
 
     def _rpy_deg(self) -> tuple[float, float, float]:
-        r = self.data.ptr.site_xmat[self._tip_id].tolist()  # scalar math: ~5x faster than numpy
-        return (math.degrees(math.atan2(r[7], r[8])),
-                math.degrees(math.asin(min(1.0, max(-1.0, -r[6])))),
-                math.degrees(math.atan2(r[3], r[0])))
+        return rpy_deg(self.data.ptr.site_xmat[self._tip_id])
 
     def peg_pose(self) -> np.ndarray:
         """[x, y, z (mm), roll, pitch, yaw (deg)] of the tip in the hole frame."""
@@ -90,20 +117,26 @@ class PegInHolePhysics(mujoco.Physics):
         self.data.ptr.ctrl[self._target_ctrl] = q
 
     # --- contact health -------------------------------------------------------------
+    def contact_readings(self) -> np.ndarray:
+        """The ``peg_contacts`` sensor: ``(slots, 5)`` rows of
+        :data:`~peg_torchrl.envs.model.CONTACT_SLOT`, deepest contact first."""
+        return self.data.ptr.sensordata[self._contacts].reshape(-1, 5)
+
     def max_penetration_um(self) -> float:
         """Deepest contact penetration right now, µm (0 without contacts)."""
-        data = self.data.ptr
-        if data.ncon == 0:
-            return 0.0
-        return max(0.0, -1e6 * float(data.contact.dist[: data.ncon].min()))
+        return float(penetration_um(self.contact_readings()))
+
+    def contact_normal_force_n(self) -> float:
+        """Total normal force of the peg's contacts right now, N."""
+        return float(contact_normal_force_n(self.contact_readings()))
 
     def reset_failure_monitor(self) -> None:
-        self._warning_count[:] = self.data.ptr.warning.number[_FAILURE_WARNINGS]
+        self._warning_count[:] = self.data.ptr.warning.number[FAILURE_WARNINGS]
 
     def solver_failed(self) -> bool:
         """True if MuJoCo flagged a bad qacc/qpos/qvel since the last check, or the state is
         not finite (MuJoCo resets the state on such warnings: its values are garbage)."""
-        counts = self.data.ptr.warning.number[_FAILURE_WARNINGS]
+        counts = self.data.ptr.warning.number[FAILURE_WARNINGS]
         failed = bool((counts > self._warning_count).any())
         self._warning_count[:] = counts
         # One sum is finite iff every entry is (an overflow to inf only errs on the safe side).

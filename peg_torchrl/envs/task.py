@@ -87,9 +87,10 @@ class PegInsertion(base.Task):
         rules = self.rules
         self._steps += 1
         self.penetration_um = physics.max_penetration_um()
-        self.physics_error = rules.failed(physics.solver_failed(), self.penetration_um)
-        self.success = rules.succeeded(physics.insertion_depth_mm(), self.physics_error)
-        self.terminated, self.truncated = rules.end(self._steps, self.success, self.physics_error)
+        self.physics_error = bool(rules.failed(physics.solver_failed(), self.penetration_um))
+        self.success = bool(rules.succeeded(physics.insertion_depth_mm(), self.physics_error))
+        terminated, truncated = rules.end(self._steps, self.success, self.physics_error)
+        self.terminated, self.truncated = bool(terminated), bool(truncated)
         if self.success:
             self.insertion_time_s = rules.insertion_time_s(self._steps)
 
@@ -102,7 +103,7 @@ class PegInsertion(base.Task):
                                self.penetration_um, self.physics_error)
 
     def get_reward(self, physics) -> float:
-        return self.rules.reward(self.success)
+        return float(self.rules.reward(self.success))
 
     def get_termination(self, physics) -> Optional[float]:
         """dm_control's discount at the episode's end: 0 terminated, 1 truncated (the time

@@ -1,9 +1,10 @@
 """The peg-in-hole task as a TorchRL environment: :class:`PegInHoleEnv` and ``make_env``.
 
-``PegInHoleEnv`` is an ``EnvBase`` over one or several dm_control environments of the task
-(``num_envs``), stepped in one call so that TorchRL's per-call overhead is shared by the
-batch. It drives each dm_control ``Environment`` through its own ``step``/``reset``, so
-the raw env and the TorchRL env are the same simulation. torchrl's ``DMControlWrapper``
+``PegInHoleEnv`` is an ``EnvBase`` over :class:`~peg_torchrl.envs.simulations.PegInHoleSimulations`:
+``num_envs`` simulations stepped in one call on ``workers`` threads of MuJoCo's batch, so
+TorchRL's per-call overhead is shared by the batch and the physics uses every core. Each
+simulation runs the episode a dm_control env from :func:`~peg_torchrl.envs.task.load` seeded
+alike would run, bit for bit, at any number of workers. torchrl's ``DMControlWrapper``
 would work too but costs ~0.8 ms of Python per step for one env (measured in
 ``benchmarks/env_speed.py``), more than the physics.
 """
@@ -15,7 +16,6 @@ from typing import Any, Optional
 
 import numpy as np
 import torch
-from dm_control.rl import control
 from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import EnvBase
 
@@ -23,14 +23,14 @@ from peg_torchrl.envs.actions import N_ACTIONS
 from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
 from peg_torchrl.envs.contract import RAW_OBS_SHAPES, seeded_rng, simulation_rngs
 from peg_torchrl.envs.factory import build_task_env
+from peg_torchrl.envs.simulations import OBS_COLUMNS, PegInHoleSimulations, Workers
 from peg_torchrl.envs.specs import make_specs
-from peg_torchrl.envs.task import load
 from peg_torchrl.envs.transforms import DEFAULT_EPS, DEFAULT_HISTORY, DEFAULT_WINDOW
 from peg_torchrl.schema import signature_config
 
 
 class PegInHoleEnv(EnvBase):
-    """Batched TorchRL env over dm_control peg-in-hole environments.
+    """Batched TorchRL env over simulations of the peg-in-hole task.
 
     Args:
         config: the simulated task (:class:`SimTaskConfig`).
@@ -38,6 +38,9 @@ class PegInHoleEnv(EnvBase):
             independent simulations (batch size ``[num_envs]``).
         seed: seeds simulation ``i`` with an independent stream of ``SeedSequence(seed)``.
         device: device of the output tensors.
+        workers: threads stepping the simulations: ``"auto"`` (the cores available to the
+            process, at most one per simulation) or an int in ``1..num_envs``. Results are
+            the same for any value.
 
     Observations are float32 copies of the task's observations (``pose`` mm/deg,
     ``wrench`` N/N·m, ...); the action is a one-hot of the paper's 4 actions, or the
@@ -46,35 +49,38 @@ class PegInHoleEnv(EnvBase):
     """
 
     def __init__(self, config: SimTaskConfig, num_envs: Optional[int] = None,
-                 seed: Optional[int] = None, device: str = "cpu"):
-        if num_envs is not None and (not isinstance(num_envs, int) or num_envs < 1):
+                 seed: Optional[int] = None, device: str = "cpu", workers: Workers = "auto"):
+        if num_envs is not None and (isinstance(num_envs, bool) or not isinstance(num_envs, int)
+                                     or num_envs < 1):
             raise ValueError(f"num_envs={num_envs!r} is invalid: expected None or an int >= 1")
         batch = torch.Size([] if num_envs is None else [num_envs])
         super().__init__(device=device, batch_size=batch)
         self.config = config
         self._n = 1 if num_envs is None else num_envs
-        self.dm_envs: list[control.Environment] = [load(config=config) for _ in range(self._n)]
+        self.simulations = PegInHoleSimulations(config, self._n, workers)
         self._discrete = config.actions.mode == "discrete"
-        self._slices, start = {}, 0
-        for key, shape in RAW_OBS_SHAPES.items():
-            size = int(np.prod(shape))
-            self._slices[key] = (slice(start, start + size), shape)
-            start += size
-        self._obs = np.zeros((self._n, start), dtype=np.float32)
+        self._columns = [(key, OBS_COLUMNS[key], (*self.batch_size, *shape))
+                         for key, shape in RAW_OBS_SHAPES.items()]
+        self._flag_shape = (*self.batch_size, 1)
         for name, spec in make_specs(config.actions, self.batch_size, self.device).items():
             setattr(self, name, spec)
         self._set_seed(seed)
 
     # --- access to the simulations --------------------------------------------------
     @property
+    def workers(self) -> int:
+        """Threads stepping the simulations."""
+        return self.simulations.workers
+
+    @property
     def physics(self):
-        """Physics of the first simulation (``.data`` is its live ``MjData``)."""
-        return self.dm_envs[0].physics
+        """The first simulation as a ``PegInHolePhysics``, copied now (its ``.data`` is a
+        snapshot of the simulation's ``MjData``; see :meth:`PegInHoleSimulations.physics`)."""
+        return self.simulations.physics(0)
 
     # --- EnvBase --------------------------------------------------------------------
     def _set_seed(self, seed: Optional[int]) -> None:
-        for env, rng in zip(self.dm_envs, simulation_rngs(seed, self._n)):
-            env.task._random = rng
+        self.simulations.rngs = simulation_rngs(seed, self._n)
 
     def seed_simulations(self, seeds: Sequence[int]) -> None:
         """Seed simulation ``i`` as an unbatched env seeded ``seeds[i]`` is seeded: after
@@ -83,31 +89,23 @@ class PegInHoleEnv(EnvBase):
         seeds = list(seeds)
         if len(seeds) != self._n:
             raise ValueError(f"seeds has {len(seeds)} entries: expected one per simulation ({self._n})")
-        for env, seed in zip(self.dm_envs, seeds):
-            env.task._random = seeded_rng(seed)
-
-    def _write_obs(self, i: int, observation: dict) -> None:
-        row = self._obs[i]
-        for key, (sl, _) in self._slices.items():
-            row[sl] = np.ravel(observation[key])
+        self.simulations.rngs = [seeded_rng(seed) for seed in seeds]
 
     def _obs_td(self) -> dict:
-        obs = torch.from_numpy(self._obs.copy())
-        if not self.batch_size:
-            obs = obs[0]
-        out = {}
-        for key, (sl, shape) in self._slices.items():
-            out[key] = obs[..., sl].reshape(*self.batch_size, *shape)
-        return out
+        obs = torch.from_numpy(self.simulations.observation.astype(np.float32))
+        return {key: obs[:, cols].reshape(shape) for key, cols, shape in self._columns}
+
+    def _flags(self, values: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(values.copy()).reshape(self._flag_shape)
 
     def _reset(self, tensordict: Optional[TensorDictBase] = None, **kwargs) -> TensorDictBase:
-        mask = None
+        ids = None
         if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(-1).tolist()
-        for i, env in enumerate(self.dm_envs):
-            if mask is None or mask[i]:
-                self._write_obs(i, env.reset().observation)
-        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool)
+            mask = tensordict.get("_reset").reshape(-1).numpy()
+            if not mask.all():
+                ids = np.flatnonzero(mask)
+        self.simulations.reset(ids)
+        false = torch.zeros(self._flag_shape, dtype=torch.bool)
         out = self._obs_td()
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
         return self._to_td(out)
@@ -117,31 +115,33 @@ class PegInHoleEnv(EnvBase):
         return td.to(self.device) if self.device.type != "cpu" else td
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action")
+        action = tensordict.get("action").detach().cpu()
         if self._discrete:
-            actions = action.reshape(self._n, N_ACTIONS).argmax(-1).tolist()
+            actions = action.reshape(self._n, N_ACTIONS).argmax(-1).numpy()
         else:
-            actions = action.reshape(self._n, 6).detach().cpu().double().numpy()
-        reward = np.zeros((self._n, 1), dtype=np.float32)
-        status = np.zeros((self._n, 2), dtype=bool)  # terminated, truncated
+            actions = action.reshape(self._n, 6).double().numpy()
         # TorchRL's partial steps: simulations whose "_step" is False are not stepped (their
         # observation stays, reward 0, not done).
         partial = tensordict.get("_step", None)
-        active = None if partial is None else partial.reshape(-1).tolist()
-        for i, env in enumerate(self.dm_envs):
-            if active is not None and not active[i]:
-                continue
-            ts = env.step(actions[i])
-            self._write_obs(i, ts.observation)
-            reward[i] = ts.reward
-            task = env.task
-            status[i] = task.terminated, task.truncated
-        shape = (*self.batch_size, 1)
-        terminated = torch.from_numpy(status[:, :1].copy()).reshape(shape)
-        truncated = torch.from_numpy(status[:, 1:].copy()).reshape(shape)
+        sims = self.simulations
+        ids = None
+        if partial is not None:
+            active = partial.reshape(-1).cpu().numpy()
+            if not active.all():
+                ids = np.flatnonzero(active)
+        if ids is None:
+            sims.step(actions)
+            reward, terminated, truncated = sims.reward, sims.terminated, sims.truncated
+        else:
+            sims.step(actions[ids], ids)
+            reward, terminated, truncated = (np.zeros_like(a) for a in (sims.reward, sims.terminated,
+                                                                         sims.truncated))
+            reward[ids], terminated[ids] = sims.reward[ids], sims.terminated[ids]
+            truncated[ids] = sims.truncated[ids]
+        terminated, truncated = self._flags(terminated), self._flags(truncated)
         out = self._obs_td()
         out.update(
-            reward=torch.from_numpy(reward).reshape(shape),
+            reward=torch.from_numpy(reward.astype(np.float32)).reshape(self._flag_shape),
             done=terminated | truncated,
             terminated=terminated,
             truncated=truncated,
@@ -155,6 +155,7 @@ def make_env(
     clearance_um: Optional[float] = None,
     task: Optional[TaskConfig | dict] = None,
     num_envs: Optional[int] = None,
+    workers: Workers = "auto",
     window: int = DEFAULT_WINDOW,
     eps: float = DEFAULT_EPS,
     history: int = DEFAULT_HISTORY,
@@ -171,6 +172,8 @@ def make_env(
         task: a :class:`SimTaskConfig` (a plain :class:`TaskConfig` gets the default
             simulator) or a mapping of its groups (what Hydra passes).
         num_envs: ``None`` (unbatched) or the number of simulations stepped together.
+        workers: threads stepping the simulations: ``"auto"`` (the cores available, at most
+            one per simulation) or an int in ``1..num_envs``; results do not depend on it.
         window, eps: windowed LayerNorm length (steps) and epsilon.
         history: number of previous actions in ``action_history``.
         obs_keys: raw observation keys that go through the windowed LayerNorm.
@@ -184,7 +187,7 @@ def make_env(
         (torch.Size([16, 12]), torch.Size([4, 4]))
     """
     def make_raw(config: SimTaskConfig, device: str) -> PegInHoleEnv:
-        return PegInHoleEnv(config, num_envs=num_envs, seed=seed, device=device)
+        return PegInHoleEnv(config, num_envs=num_envs, seed=seed, device=device, workers=workers)
 
     return build_task_env(make_raw, SimTaskConfig, clearance_um=clearance_um, task=task, window=window,
                           eps=eps, history=history, obs_keys=obs_keys, transforms=transforms, device=device,
@@ -194,5 +197,5 @@ def make_env(
 #: ``env=sim``: the arguments of :func:`make_env`, with its defaults.
 SimEnvConfig = signature_config(
     make_env, name="SimEnvConfig", path="peg_torchrl.envs.make_env",
-    fields=("clearance_um", "task", "num_envs", "window", "eps", "history", "obs_keys"),
-    types={"task": SimTaskConfig})
+    fields=("clearance_um", "task", "num_envs", "workers", "window", "eps", "history", "obs_keys"),
+    types={"task": SimTaskConfig}, bounds={"workers": dict(ge=1, integer=True, words=("auto",))})

@@ -215,12 +215,13 @@ def contact_normal_force_n(physics) -> float:
     return total
 
 
-def _simulations(env: EnvBase):
-    """The dm_control simulations of a :class:`~peg_torchrl.envs.PegInHoleEnv` (through
-    its transforms), or ``None`` for any other env (contact forces are then unknown)."""
+def _contact_forces(env: EnvBase) -> Optional[Callable[[], np.ndarray]]:
+    """The per-simulation contact normal forces (N) of a
+    :class:`~peg_torchrl.envs.PegInHoleEnv` (through its transforms), or ``None`` for any
+    other env (contact forces are then unknown)."""
     base = getattr(env, "base_env", env)
-    sims = getattr(base, "dm_envs", None)
-    return list(sims) if sims is not None else None
+    sims = getattr(base, "simulations", None)
+    return getattr(sims, "contact_normal_force_n", None)
 
 
 def _task_times(env: EnvBase) -> tuple[Optional[float], Optional[float]]:
@@ -258,7 +259,7 @@ def run_episodes(
     task_dt, task_limit = _task_times(env)
     dt = control_timestep_s if control_timestep_s is not None else (task_dt or 0.01)
     limit = time_limit_s if time_limit_s is not None else task_limit
-    sims = _simulations(env)
+    contact_forces = _contact_forces(env)
     results: list[EpisodeResult] = []
     td = env.reset()
     batch = td.batch_size
@@ -289,9 +290,8 @@ def run_episodes(
             td = policy(td)
             td = env.step(td)
             nxt = td["next"]
-            if sims is not None:
-                forces = [contact_normal_force_n(s.physics) for s in sims]
-                max_force = np.maximum(max_force, forces)
+            if contact_forces is not None:
+                max_force = np.maximum(max_force, contact_forces())
             pen = flat(nxt, "penetration_um")[:, 0]
             max_pen = np.maximum(max_pen, pen)
             depth = flat(nxt, "depth")[:, 0]
@@ -333,7 +333,7 @@ def run_episodes(
                     outcome=episode_outcome(success, physics_error, depth_hist[i], dt),
                     max_depth_mm=float(max(depth_hist[i])),
                     max_wrist_force_n=float(max_wrist[i]) if has_wrench else None,
-                    max_contact_force_n=float(max_force[i]) if sims is not None else None,
+                    max_contact_force_n=float(max_force[i]) if contact_forces is not None else None,
                     trace=trace,
                 )
                 max_pen[i] = max_wrist[i] = max_force[i] = 0.0

@@ -246,11 +246,10 @@ def record_video(make_env: Callable[[], Any], policy, path, episodes: int = 2, s
     if env.batch_size:
         raise ValueError(f"record_video needs an unbatched env, got batch size {tuple(env.batch_size)}")
     base = getattr(env, "base_env", env)
-    if getattr(base, "dm_envs", None) is None:
+    if getattr(base, "simulations", None) is None:
         env.close()
         raise RendererUnavailableError(f"video needs the simulated env (env=sim), got {type(base).__name__}: "
                                        "there is no simulation to render")
-    physics = base.dm_envs[0].physics
     config = base.config
     dt = config.episode.control_timestep_s
     skip = max(1, round(1.0 / (fps * dt))) if fps else 1
@@ -266,7 +265,7 @@ def record_video(make_env: Callable[[], Any], policy, path, episodes: int = 2, s
         for k in range(episodes):
             td = env.reset()
             info = _info(td, None, 0.0, k + 1, config.geometry.hole_depth_mm)
-            recorder(TensorDict({"pixels": torch.from_numpy(renderer(physics, info))}))
+            recorder(TensorDict({"pixels": torch.from_numpy(renderer(base.physics, info))}))
             step = 0
             while True:
                 td = policy(td)
@@ -282,7 +281,7 @@ def record_video(make_env: Callable[[], Any], policy, path, episodes: int = 2, s
                         outcome = (f"inserted in {step * dt:.2f} s" if bool(nxt["terminated"].any())
                                    else f"not inserted after {step * dt:.2f} s")
                     info = _info(nxt, index, step * dt, k + 1, config.geometry.hole_depth_mm, outcome)
-                    recorder(TensorDict({"pixels": torch.from_numpy(renderer(physics, info))}))
+                    recorder(TensorDict({"pixels": torch.from_numpy(renderer(base.physics, info))}))
                 if done:
                     steps_per_episode.append(step)
                     successes.append(bool(nxt["terminated"].any()))

@@ -16,6 +16,7 @@ from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, set_exploration_
 
 from peg_torchrl.bounds import require, validate_mapping
 from peg_torchrl.collection.configs import ScriptedDemosConfig
+from peg_torchrl.envs.simulations import check_workers
 from peg_torchrl.envs.specs import unbatched_specs
 from peg_torchrl.evaluation import EpisodeResult, Summary
 from peg_torchrl.evaluation.metrics import evaluate_policy
@@ -38,6 +39,17 @@ def validate_config(cfg: DictConfig) -> None:
     validate_mapping(cfg.logger, logger, "logger", ConfigError)
     if cfg.demos.source == "scripted":
         validate_mapping(cfg.demos, ScriptedDemosConfig, "demos", ConfigError)
+    if "workers" in cfg.env:
+        check_workers(cfg.env.workers, largest_batch(cfg), "env.workers", ConfigError)
+
+
+def largest_batch(cfg: DictConfig) -> int:
+    """The most simulations one env of this run steps together: the held-out evaluation's
+    ``min(eval.batch, eval.episodes)`` or the training env's ``algo.episodes_per_iter``."""
+    n = min(cfg.eval.batch, cfg.eval.episodes)
+    if cfg.algo.name != "bc" and not cfg.algo.get("parallel", False):
+        n = max(n, cfg.algo.episodes_per_iter)
+    return max(1, n)
 
 
 # --- seeds and RNG states ------------------------------------------------------------------
@@ -87,8 +99,12 @@ def build_env(cfg: DictConfig, seed: Optional[int] = None, num_envs: Optional[in
     target = get_method(cfg.env._target_)
     if parallel and num_envs and num_envs > 1:
         kwargs["num_envs"] = None
+        if "workers" in kwargs:
+            kwargs["workers"] = 1
         return ParallelEnv(num_envs, _EnvFactory(target, kwargs, seed), mp_start_method="spawn")
     kwargs["num_envs"] = num_envs
+    if isinstance(kwargs.get("workers"), int):  # env.workers is checked against the largest batch
+        kwargs["workers"] = min(kwargs["workers"], num_envs or 1)
     return target(seed, **kwargs)
 
 

@@ -1,0 +1,107 @@
+"""Scaling of the batched held-out evaluation with the number of worker threads: the
+20-start evaluation ``peg-train`` and ``peg-eval`` run (one env stepping 20 simulations),
+timed at 1, 2, ... workers, round robin, with the results checked identical.
+
+    python benchmarks/eval_scaling.py                       # scripted expert, 1 and 2 workers
+    python benchmarks/eval_scaling.py --workers 1 2 4 8 --repeats 3
+    python benchmarks/eval_scaling.py --checkpoint outputs/train/<run>   # a trained policy
+
+The policy is the scripted expert by default (its episodes take ~10 s of simulated time,
+like a trained GAIL policy's) or a trained policy (``--checkpoint``: a ``policy.pt`` or a
+``peg-train`` run dir). Prints, per worker count, the median wall time (min–max), the
+simulated control steps per second and the speed-up over one worker measured in the same
+run, then the machine and commit it was measured on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from peg_torchrl.envs import ScriptedExpert, make_env  # noqa: E402
+from peg_torchrl.envs.simulations import available_cores  # noqa: E402
+from peg_torchrl.evaluation.metrics import evaluate_policy  # noqa: E402
+
+
+def policy_for(checkpoint):
+    """The scripted expert's TensorDict module, or the trained actor at ``checkpoint``
+    (sampling, as peg-train's evaluation does)."""
+    if checkpoint is None:
+        return ScriptedExpert().as_module()
+    from peg_torchrl.evaluation.policies import load_eval_policy
+
+    return load_eval_policy(checkpoint).actor
+
+
+def run_once(workers: int, episodes: int, seed: int, checkpoint) -> tuple[float, int, dict]:
+    env = make_env(seed, num_envs=episodes, workers=workers)
+    policy = policy_for(checkpoint)
+    steps = {"n": 0}
+    step = env.base_env.simulations.step
+
+    def counted(actions, ids=None):
+        steps["n"] += len(actions)
+        return step(actions, ids)
+
+    env.base_env.simulations.step = counted
+    t0 = time.perf_counter()
+    summary, _ = evaluate_policy(env, policy, episodes, seed=seed)
+    wall = time.perf_counter() - t0
+    env.close()
+    return wall, steps["n"], summary.to_dict()
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--episodes", type=int, default=20, help="starts, all in one batch")
+    parser.add_argument("--seed", type=int, default=1000, help="peg-train's eval.seed")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--checkpoint", default=None)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    walls: dict[int, list[float]] = {w: [] for w in args.workers}
+    steps, summaries = {}, {}
+    for _ in range(args.repeats):
+        for w in args.workers:
+            wall, n, summary = run_once(w, args.episodes, args.seed, args.checkpoint)
+            walls[w].append(wall)
+            steps[w] = n
+            summaries.setdefault(w, summary)
+            if summary != summaries[w]:
+                raise SystemExit(f"workers={w}: the results differ between repeats")
+    reference = summaries[args.workers[0]]
+    for w, summary in summaries.items():
+        if summary != reference:
+            raise SystemExit(f"workers={w}: the results differ from workers={args.workers[0]}")
+    import subprocess
+
+    import mujoco
+
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
+    what = "scripted expert" if args.checkpoint is None else f"policy {args.checkpoint}"
+    print(f"{args.episodes}-start batched evaluation ({what}), seed {args.seed}, median of {args.repeats} "
+          f"round-robin repeats; success {reference['success_rate']:.0%}, insertion time mean "
+          f"{reference['insertion_time_mean_s']:.2f} s (identical at every worker count)")
+    base = float(np.median(walls[args.workers[0]]))
+    print(f"{'workers':>7s} {'wall s':>8s} {'[min-max]':>13s} {'steps/s':>9s} {'speed-up':>9s}")
+    for w in args.workers:
+        med = float(np.median(walls[w]))
+        print(f"{w:7d} {med:8.2f} {f'[{min(walls[w]):.2f}-{max(walls[w]):.2f}]':>13s} "
+              f"{steps[w] / med:9.0f} {base / med:9.2f}")
+    print(f"measured {time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC, {available_cores()} cores, "
+          f"load {os.getloadavg()[0]:.2f}, commit {commit}, mujoco {mujoco.__version__}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
