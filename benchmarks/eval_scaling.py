@@ -63,7 +63,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--episodes", type=int, default=20, help="starts, all in one batch")
-    parser.add_argument("--seed", type=int, default=1000, help="peg-train's eval.seed")
+    parser.add_argument("--seed", type=int, default=1_000_000, help="peg-train's eval.seed")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--checkpoint", default=None)
     args = parser.parse_args(argv)

@@ -102,26 +102,45 @@ def instrument(clock: CategoryClock) -> None:
 
     import peg_torchrl.trainers.common as common
     import peg_torchrl.trainers.run as run
-    from peg_torchrl.envs.simulations import PegInHoleSimulations
     from peg_torchrl.objectives.ppo import PPO
     from peg_torchrl.objectives.reward import DiscriminatorReward
     from peg_torchrl.trainers.gail import GAILTrainer
     from peg_torchrl.trainers.ppo import PPOTrainer
 
-    step = mj_batch.Batch.step
+    try:
+        from peg_torchrl.envs.simulations import PegInHoleSimulations
+    except ImportError:  # a tree before the batched simulations: one dm_control env per simulation
+        PegInHoleSimulations = None
+    if PegInHoleSimulations is not None:
+        step = mj_batch.Batch.step
 
-    @functools.wraps(step)
-    def counted_step(self, ids=None, nstep=1, *args, **kwargs):
-        n = self.nsim if ids is None else len(ids)
-        clock.control_steps += n
-        clock.physics_calls += 1
-        return step(self, ids, nstep, *args, **kwargs)
+        @functools.wraps(step)
+        def counted_step(self, ids=None, nstep=1, *args, **kwargs):
+            clock.control_steps += self.nsim if ids is None else len(ids)
+            clock.physics_calls += 1
+            return step(self, ids, nstep, *args, **kwargs)
 
-    mj_batch.Batch.step = counted_step
-    for name in ("step", "forward", "reset"):
-        clock.patch(mj_batch.Batch, name, "physics")
-    for name in ("step", "reset"):
-        clock.patch(PegInHoleSimulations, name, "task Python")
+        mj_batch.Batch.step = counted_step
+        for name in ("step", "forward", "reset"):
+            clock.patch(mj_batch.Batch, name, "physics")
+        for name in ("step", "reset"):
+            clock.patch(PegInHoleSimulations, name, "task Python")
+    else:
+        import mujoco
+        from dm_control.rl import control
+
+        mj_step = mujoco.mj_step
+
+        def counted_mj_step(model, data, nstep=1):
+            clock.control_steps += 1
+            clock.physics_calls += 1
+            return mj_step(model, data, nstep)
+
+        mujoco.mj_step = counted_mj_step  # dm_control's Physics.step looks it up per call
+        for name in ("mj_step", "mj_forward", "mj_resetData"):
+            clock.patch(mujoco, name, "physics")
+        for name in ("step", "reset"):
+            clock.patch(control.Environment, name, "task Python")
     for name in ("step", "reset", "rollout", "step_and_maybe_reset", "maybe_reset"):
         clock.patch(EnvBase, name, "TorchRL env, transforms, rollout")
     clock.patch(PPOTrainer, "ppo_update", "PPO update")
@@ -150,9 +169,13 @@ def instrument(clock: CategoryClock) -> None:
 
 
 def provenance() -> dict:
+    import peg_torchrl
+
+    tree = Path(peg_torchrl.__file__).resolve().parent.parent  # the code measured, not this script's
+
     def git(*args):
         try:
-            return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
+            return subprocess.run(["git", *args], cwd=tree, capture_output=True, text=True,
                                   timeout=10).stdout.strip()
         except OSError:
             return ""
@@ -161,11 +184,9 @@ def provenance() -> dict:
     import torch
     import torchrl
 
-    from peg_torchrl.envs.simulations import available_cores
-
     return {"commit": git("rev-parse", "--short", "HEAD"), "dirty": bool(git("status", "--porcelain")),
             "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "host": platform.node(),
-            "cpu": platform.processor() or platform.machine(), "cores": available_cores(),
+            "cpu": platform.processor() or platform.machine(), "cores": len(os.sched_getaffinity(0)),
             "python": platform.python_version(), "torch": torch.__version__, "torchrl": torchrl.__version__,
             "mujoco": mujoco.__version__, "load_avg_1min": os.getloadavg()[0]}
 
@@ -223,11 +244,15 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="experiment=smoke instead of the default run")
     parser.add_argument("--json", type=Path, help="also write the report here")
+    parser.add_argument("--run-dir", type=Path, help="keep the run here (not a temp dir)")
     parser.add_argument("overrides", nargs="*", help="peg-train overrides (after --)")
     args = parser.parse_args(argv)
     overrides = (["experiment=smoke"] if args.quick else []) + list(args.overrides)
-    with tempfile.TemporaryDirectory(prefix="train_profile_") as tmp:
-        report = profile(overrides, Path(tmp) / "run")
+    if args.run_dir is not None:
+        report = profile(overrides, args.run_dir)
+    else:
+        with tempfile.TemporaryDirectory(prefix="train_profile_") as tmp:
+            report = profile(overrides, Path(tmp) / "run")
     print_table(report)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2))

@@ -177,6 +177,7 @@ def _train_app(cfg: DictConfig) -> dict:
     from peg_torchrl.trainers import train
 
     hydra_cfg = HydraConfig.get()
+    _share_cores_between_jobs(cfg, hydra_cfg)
     result = train(cfg, hydra_cfg.runtime.output_dir, user_overrides=list(hydra_cfg.overrides.task),
                    base_dir=Path(get_original_cwd()))
     if cfg.get("objective"):
@@ -184,6 +185,25 @@ def _train_app(cfg: DictConfig) -> dict:
 
         return objective_value(result, cfg.objective)
     return result
+
+
+def _share_cores_between_jobs(cfg: DictConfig, hydra_cfg) -> None:
+    """``env.workers=auto`` in a job of a local parallel sweep (the joblib launcher): the
+    cores available divided by the jobs running at once, so that the jobs do not
+    oversubscribe the machine. An explicit ``env.workers`` is kept."""
+    from omegaconf import open_dict
+
+    from peg_torchrl.conf_schema import available_cores
+
+    launcher = hydra_cfg.get("launcher") or {}
+    target = str(launcher.get("_target_", ""))
+    if "workers" not in cfg.env or cfg.env.workers != "auto" or "joblib" not in target.lower():
+        return
+    cores = available_cores()
+    jobs = int(launcher.get("n_jobs") or 1)
+    jobs = cores + 1 + jobs if jobs < 0 else jobs  # joblib: -1 is every core
+    with open_dict(cfg):
+        cfg.env.workers = max(1, cores // max(1, jobs))
 
 
 eval_main = _with_renames("peg-eval", _eval_app)

@@ -42,8 +42,19 @@ SCHEMAS = {
 }
 
 
+def available_cores() -> int:
+    """The ``${available_cores:}`` resolver: CPU cores this process may run on."""
+    from peg_torchrl.envs.simulations import available_cores as cores
+
+    return cores()
+
+
 def register() -> None:
-    """Store every schema of :data:`SCHEMAS` in Hydra's ConfigStore as ``<choice>_schema``."""
+    """Store every schema of :data:`SCHEMAS` in Hydra's ConfigStore as ``<choice>_schema``,
+    and register the ``${available_cores:}`` resolver (the local launcher's job count)."""
+    from omegaconf import OmegaConf
+
+    OmegaConf.register_new_resolver("available_cores", available_cores, replace=True)
     cs = ConfigStore.instance()
     for (group, name), node in SCHEMAS.items():
         cs.store(group=group, name=f"{name}_schema", node=node)

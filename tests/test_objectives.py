@@ -279,6 +279,17 @@ def test_discriminator_loss_bad_input_names_the_key():
     assert torch.isfinite(out["loss_discriminator"])
 
 
+def test_discriminator_loss_rechecks_data_modified_in_place():
+    # data found finite is not checked again on the next iteration, unless it changed
+    loss = DiscriminatorLoss(small_disc())
+    expert, policy = samples(8), samples(8)
+    loss(sides(expert, policy))
+    loss(sides(expert, policy))
+    expert["observation"][5, 0] = float("inf")
+    with pytest.raises(ValueError, match="'observation' in the expert batch holds NaN or inf values"):
+        loss(sides(expert, policy))
+
+
 # --- reward ---------------------------------------------------------------------------
 
 def test_reward_forms_match_float64_formulas_and_stay_finite():

@@ -4,6 +4,8 @@ at any number of workers, a failing simulation ends only its own episode, and ba
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -135,3 +137,31 @@ def test_physics_snapshot_is_the_observed_simulation():
     assert physics.data.time == pytest.approx(0.01)
     with pytest.raises(ValueError, match="i=2 is invalid"):
         env.simulations.physics(2)
+
+
+def test_training_is_the_same_at_any_number_of_workers(tmp_path):
+    # a smoke GAIL run with two simulations per iteration and a batched held-out evaluation
+    from hydra import compose, initialize_config_module
+
+    from peg_torchrl.conf_schema import register
+    from peg_torchrl.trainers import train
+
+    register()
+    tiny = ["experiment=smoke", "algo.episodes=2",
+            "algo.episodes_per_iter=2", "algo.ppo_epochs=1", "eval.episodes=2", "n_demos=2",
+            "progress=false", "plots=false",
+            f"demos.path={tmp_path / 'demos'}"]
+    runs = []
+    for workers in (1, 2):
+        with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
+            cfg = compose(config_name="config", overrides=[*tiny, f"env.workers={workers}"])
+        run_dir = tmp_path / f"w{workers}"
+        result = train(cfg, run_dir)
+        history = json.loads((run_dir / "metrics.json").read_text())["history"]
+        for row in history:
+            row.pop("wall_s")
+        policy = torch.load(run_dir / "policy.pt", weights_only=False)["state_dict"]
+        runs.append((history, result["eval"], policy))
+    (h1, e1, p1), (h2, e2, p2) = runs
+    assert h1 == h2 and e1 == e2
+    assert p1.keys() == p2.keys() and all(torch.equal(p1[k], p2[k]) for k in p1)

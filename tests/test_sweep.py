@@ -17,7 +17,7 @@ import yaml
 from hydra import compose, initialize_config_module
 
 from peg_torchrl.cli import report_main
-from peg_torchrl.conf_schema import register
+from peg_torchrl.conf_schema import available_cores, register
 from peg_torchrl.evaluation.plots import image_size
 from peg_torchrl.evaluation.report import SweepError, mean_ci95, report_sweep
 from peg_torchrl.evaluation.run import evaluate_config
@@ -65,6 +65,9 @@ def sweep(tmp_path_factory, demos):
 
 def test_joblib_multirun_and_its_report(sweep, tmp_path):
     assert sorted(p.name for p in sweep.iterdir() if p.name.isdigit()) == ["0", "1", "2", "3"]
+    # env.workers=auto in a job of 2 parallel jobs: the cores shared between them
+    job_cfg = yaml.safe_load((sweep / "0" / "config.yaml").read_text())
+    assert job_cfg["env"]["workers"] == max(1, available_cores() // 2)
     report = report_sweep(sweep, out_dir=tmp_path)
     assert report.finished and len(report.runs) == 4
     cells = {c["cell"]: c for c in report.cells}
@@ -155,7 +158,8 @@ def test_slurm_and_local_launcher_presets_compose():
     assert launcher._target_.endswith("SlurmLauncher") and launcher.partition == "cpu"
     assert launcher.timeout_min == 120 and launcher.cpus_per_task == 2 and launcher.mem_gb == 8
     cfg = compose_train(["hydra/launcher=local"], hydra=True)
-    assert cfg.hydra.launcher._target_.endswith("JoblibLauncher") and cfg.hydra.launcher.n_jobs == -1
+    assert cfg.hydra.launcher._target_.endswith("JoblibLauncher")
+    assert cfg.hydra.launcher.n_jobs == available_cores()  # one job per core this process may use
 
 
 def test_optuna_preset_searches_existing_settings():

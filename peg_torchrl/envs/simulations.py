@@ -76,6 +76,15 @@ def check_workers(workers: Workers, n: int, name: str = "env.workers",
     resolve_workers(workers, n, name, error)
 
 
+def _columns(field: np.ndarray, index) -> np.ndarray:
+    """Columns ``index`` of an ``(n, m)`` field as a live view (they are consecutive in the
+    task's model: joints, actuators and warnings are declared in order)."""
+    index = np.asarray(index, dtype=np.int64)
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return field[:, index[0]:index[0] + index.size]
+    raise ValueError(f"columns {index.tolist()} are not consecutive: the model's layout changed")
+
+
 class PegInHoleSimulations:
     """``n`` simulations of the task on ``workers`` threads.
 
@@ -115,18 +124,23 @@ class PegInHoleSimulations:
         self.batch = mj_batch.Batch(self.model, self.n, self.workers, persistent=True)
         model, b = self.model, self.batch
         self._all = np.arange(self.n)
-        self._tip = model.site("tip").id
-        qadr = np.array([model.joint(j).qposadr[0] for j in JOINTS])
-        self._qpos_adr = qadr
-        self._target_ctrl = np.array([model.actuator(f"impedance_{j}").id for j in JOINTS])
-        self._wrench_ctrl = np.array([model.actuator(f"wrench_{j}").id for j in JOINTS])
+        tip = model.site("tip").id
+        qpos, qvel, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
+        sensordata = b.bind("sensordata")
+        # Live (n, ...) views of the fields the task reads and writes, made once: the hot
+        # path then indexes rows only (a slice for all simulations, ids for some).
+        self._qpos, self._qvel = qpos, qvel
+        self._joint_qpos = _columns(qpos, [model.joint(j).qposadr[0] for j in JOINTS])
+        self._target_ctrl = _columns(ctrl, [model.actuator(f"impedance_{j}").id for j in JOINTS])
+        self._wrench_ctrl = _columns(ctrl, [model.actuator(f"wrench_{j}").id for j in JOINTS])
+        self._tip_xpos = b.bind("site_xpos")[:, tip]
+        self._tip_xmat = b.bind("site_xmat")[:, tip]
         f, t = model.sensor("wrist_force").adr[0], model.sensor("wrist_torque").adr[0]
-        self._wrench_cols = np.r_[f:f + 3, t:t + 3]
+        self._force, self._torque = sensordata[:, f:f + 3], sensordata[:, t:t + 3]
         contacts = model.sensor("peg_contacts")
-        self._contact_cols = slice(contacts.adr[0], contacts.adr[0] + contacts.dim[0])
-        self._qpos, self._qvel, self._ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl")
-        self._site_xpos, self._site_xmat = b.bind("site_xpos"), b.bind("site_xmat")
-        self._sensordata = b.bind("sensordata")
+        adr, dim = contacts.adr[0], contacts.dim[0]
+        self._contacts = sensordata[:, adr:adr + dim].reshape(self.n, -1, 5)
+        self._warning_counts = _columns(b.warning[:, :, 1], np.sort(FAILURE_WARNINGS))  # any() of them
         self._disable = b.expand("opt.disableflags")
         self._flags = int(model.opt.disableflags)
         self._warnings = np.zeros((self.n, len(FAILURE_WARNINGS)), dtype=np.int64)
@@ -144,112 +158,119 @@ class PegInHoleSimulations:
         self._physics: Optional[PegInHolePhysics] = None
 
     # --- episodes ---------------------------------------------------------------------------
-    def _ids(self, ids: Optional[Sequence[int]]) -> np.ndarray:
+    def _select(self, ids: Optional[Sequence[int]]) -> tuple[Union[slice, np.ndarray], Optional[np.ndarray]]:
+        """``(rows, call_ids)``: the rows of the state arrays (a slice for all simulations)
+        and the ids for MuJoCo's batch (``None`` for all)."""
         if ids is None:
-            return self._all
+            return slice(None), None
         ids = np.asarray(ids, dtype=np.int64).reshape(-1)
-        if ids.size and (ids.min() < 0 or ids.max() >= self.n or np.any(np.diff(ids) <= 0)):
+        if ids.size and (ids[0] < 0 or ids[-1] >= self.n or np.any(np.diff(ids) <= 0)):
             raise ValueError(f"ids={ids.tolist()!r} is invalid: expected sorted unique simulations "
                              f"in 0..{self.n - 1}")
-        return ids
+        return ids, ids
 
     def reset(self, ids: Optional[Sequence[int]] = None) -> None:
         """Start a new episode in simulations ``ids`` (all when ``None``), as the dm_control
         env's reset does: each draws its start pose then its wiggle state from its RNG; the
         peg is placed at rest with its tip at the start pose, springs centred there."""
-        sel = self._ids(ids)
+        rows, call = self._select(ids)
+        sel = self._all[rows]
         if not sel.size:
             return
-        call = None if ids is None else sel
         b = self.batch
         b.reset(call, stage=mujoco.mjtStage.mjSTAGE_NONE)
         rngs = [self.rngs[i] for i in sel]
         starts = np.array([self.config.start.draw(r) for r in rngs], dtype=np.float64).reshape(-1, 6)
-        self.mapping.reset_many(rngs, sel)
+        self.mapping.reset_many(rngs, rows)
         target_tip = starts[:, :3] * MM
         q = np.concatenate([target_tip, np.radians(starts[:, 3:])], axis=1)
-        rows, joints = sel[:, None], self._qpos_adr[None, :]
         # With the rotation centre above the tip, a tilt moves the tip: correct once.
         for _ in range(2):
-            self._qpos[rows, joints] = q
+            self._joint_qpos[rows] = q
             b.forward(call)
-            q[:, :3] += target_tip - (1e3 * self._site_xpos[sel, self._tip]) * MM
-        self._qpos[rows, joints] = q
-        self._qvel[sel] = 0.0
-        self._ctrl[rows, self._target_ctrl[None, :]] = q
-        self._ctrl[rows, self._wrench_ctrl[None, :]] = 0.0
+            q[:, :3] += target_tip - (1e3 * self._tip_xpos[rows]) * MM
+        self._joint_qpos[rows] = q
+        self._qvel[rows] = 0.0
+        self._target_ctrl[rows] = q
+        self._wrench_ctrl[rows] = 0.0
         b.forward(call)
-        self._warnings[sel] = b.warning[sel][:, FAILURE_WARNINGS, 1]
+        self._warnings[rows] = self._warning_counts[rows]
         # dm_control's after_reset: forward with the actuators off (the first observation)
-        self._disable[sel] = self._flags | int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+        self._disable[rows] = self._flags | int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
         b.forward(call)
-        self._disable[sel] = self._flags
-        self.reward[sel] = 0.0
-        self.steps[sel] = 0
+        self._disable[rows] = self._flags
+        self.reward[rows] = 0.0
+        self.steps[rows] = 0
         for flags in (self.success, self.physics_error, self.terminated, self.truncated):
-            flags[sel] = False
-        self.penetration_um[sel] = 0.0
-        self.insertion_time_s[sel] = np.nan
-        self._observe(sel)
+            flags[rows] = False
+        self.penetration_um[rows] = 0.0
+        self.insertion_time_s[rows] = np.nan
+        self._observe(rows, sel.size)
 
     def step(self, actions: np.ndarray, ids: Optional[Sequence[int]] = None) -> None:
         """One control step of simulations ``ids`` (all when ``None``): ``actions`` holds
         their action indices ``(k,)`` (discrete) or wrenches ``(k, 6)`` (N, N·m)."""
-        sel = self._ids(ids)
-        if not sel.size:
+        rows, call = self._select(ids)
+        k = self.n if call is None else call.size
+        if not k:
             return
-        call = None if ids is None else sel
-        wrench = self.mapping.map_many(actions, [self.rngs[i] for i in sel], sel)
-        self._ctrl[sel[:, None], self._wrench_ctrl[None, :]] = wrench
-        raised = np.zeros(sel.size, dtype=bool)
+        randoms = self.rngs if call is None else [self.rngs[i] for i in call]
+        self._wrench_ctrl[rows] = self.mapping.map_many(actions, randoms, rows)
+        raised = None
         try:
             self.batch.step(call, self.n_substeps, mujoco.mjtStage.mjSTAGE_NONE)
         except mj_batch.SimulationError as error:  # those kept their state; the others ran
-            raised = np.isin(sel, error.ids)
-        self._after_step(sel, raised)
+            raised = np.isin(self._all[rows], error.ids)
+        self._after_step(rows, k, raised)
 
-    def _after_step(self, sel: np.ndarray, raised: np.ndarray) -> None:
+    def _after_step(self, rows, k: int, raised: Optional[np.ndarray]) -> None:
         rules = self.rules
-        steps = self.steps[sel] + 1
-        self.steps[sel] = steps
-        readings = self._sensordata[sel, self._contact_cols].reshape(sel.size, -1, 5)
-        pen = penetration_um(readings)
-        counts = self.batch.warning[sel][:, FAILURE_WARNINGS, 1]
-        fault = (counts > self._warnings[sel]).any(axis=1) | ~np.isfinite(self._qpos[sel].sum(axis=1))
-        self._warnings[sel] = counts
-        failed = rules.failed(fault | raised, pen)
-        z = self._site_xpos[sel, self._tip, 2]
-        success = rules.succeeded(depth_mm(1e3 * z), failed)
+        steps = self.steps[rows] + 1
+        self.steps[rows] = steps
+        pen = penetration_um(self._contacts[rows])
+        counts = self._warning_counts[rows]
+        fault = (counts > self._warnings[rows]).any(axis=1)
+        # one sum per simulation is finite iff every entry is (MuJoCo's reset after a bad
+        # state leaves garbage otherwise)
+        fault |= ~np.isfinite(self._qpos[rows].sum(axis=1))
+        if raised is not None:
+            fault |= raised
+        self._warnings[rows] = counts
+        failed = rules.failed(fault, pen)
+        success = rules.succeeded(depth_mm(1e3 * self._tip_xpos[rows, 2]), failed)
         terminated, truncated = rules.end(steps, success, failed)
-        self.penetration_um[sel] = pen
-        self.physics_error[sel] = failed
-        self.success[sel] = success
-        self.terminated[sel] = terminated
-        self.truncated[sel] = truncated
-        self.reward[sel] = rules.reward(success)
-        won = sel[success]
-        self.insertion_time_s[won] = rules.insertion_time_s(self.steps[won])
-        self._observe(sel)
+        self.penetration_um[rows] = pen
+        self.physics_error[rows] = failed
+        self.success[rows] = success
+        self.terminated[rows] = terminated
+        self.truncated[rows] = truncated
+        self.reward[rows] = rules.reward(success)
+        if success.any():
+            won = self._all[rows][success]
+            self.insertion_time_s[won] = rules.insertion_time_s(self.steps[won])
+        self._observe(rows, k)
 
-    def _observe(self, sel: np.ndarray) -> None:
+    def _observe(self, rows, k: int) -> None:
         obs, cols = self.observation, OBS_COLUMNS
-        pose = np.empty((sel.size, 6))
-        pose[:, :3] = 1e3 * self._site_xpos[sel, self._tip]
-        xmat = self._site_xmat[sel, self._tip]
-        for j in range(sel.size):
+        pose = np.empty((k, 6))
+        pose[:, :3] = 1e3 * self._tip_xpos[rows]
+        xmat = self._tip_xmat[rows]
+        for j in range(k):
             pose[j, 3:] = rpy_deg(xmat[j])
-        obs[sel, cols["pose"]] = pose
-        obs[sel, cols["wrench"]] = -self._sensordata[sel[:, None], self._wrench_cols[None, :]]
-        obs[sel, cols["depth"].start] = depth_mm(pose[:, 2])
-        obs[sel, cols["commanded_wrench"]] = self._ctrl[sel[:, None], self._wrench_ctrl[None, :]]
-        obs[sel, cols["penetration_um"].start] = self.penetration_um[sel]
-        obs[sel, cols["physics_error"].start] = self.physics_error[sel]
+        obs[rows, cols["pose"]] = pose
+        wrench = obs[rows, cols["wrench"]] if isinstance(rows, slice) else np.empty((k, 6))
+        np.negative(self._force[rows], out=wrench[:, :3])
+        np.negative(self._torque[rows], out=wrench[:, 3:])
+        obs[rows, cols["wrench"]] = wrench
+        obs[rows, cols["depth"].start] = depth_mm(pose[:, 2])
+        obs[rows, cols["commanded_wrench"]] = self._wrench_ctrl[rows]
+        obs[rows, cols["penetration_um"].start] = self.penetration_um[rows]
+        obs[rows, cols["physics_error"].start] = self.physics_error[rows]
 
     # --- readings beyond the observation ------------------------------------------------------
     def contact_normal_force_n(self) -> np.ndarray:
         """Total normal force of each simulation's peg contacts after its last call, N ``(n,)``."""
-        readings = self._sensordata[:, self._contact_cols].reshape(self.n, -1, 5)
-        return contact_normal_force_n(readings)
+        return contact_normal_force_n(self._contacts)
 
     def time_s(self) -> np.ndarray:
         """Simulated time of each simulation's episode, s ``(n,)``."""

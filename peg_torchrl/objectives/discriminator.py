@@ -3,6 +3,7 @@ batches, with an optional per-sample gradient penalty and label smoothing."""
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from typing import Optional
 
@@ -133,6 +134,7 @@ class DiscriminatorLoss(LossModule):
         self.batch_size = batch_size
         self.gradient_penalty = float(gradient_penalty)
         self.label_smoothing = float(label_smoothing)
+        self._finite_seen: dict[int, tuple] = {}  # id -> (weakref, version) of data found finite
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -190,10 +192,25 @@ class DiscriminatorLoss(LossModule):
                 )
             for name, x in sides:
                 x = x.get(key)
-                if x.is_floating_point() and not bool(torch.isfinite(x).all()):
+                if x.is_floating_point() and not self._finite(x):
                     shape = ", ".join(map(str, x.shape[1:]))
                     raise ValueError(f"{_key_name(key)} in the {name} batch holds NaN or inf values: "
                                      f"expected finite floats of shape [N, {shape}]")
+
+    def _finite(self, x: torch.Tensor) -> bool:
+        """Whether ``x`` holds only finite values. A tensor found finite is remembered
+        until it is modified (its version counter moves) or freed: GAIL passes the same
+        expert and policy data to every discriminator iteration, and checking them each
+        time cost more than the iteration itself."""
+        seen = self._finite_seen.get(id(x))
+        if seen is not None and seen[0]() is x and seen[1] == x._version:
+            return True
+        if not bool(torch.isfinite(x).all()):
+            return False
+        if len(self._finite_seen) > 64:  # forget the freed ones
+            self._finite_seen = {k: v for k, v in self._finite_seen.items() if v[0]() is not None}
+        self._finite_seen[id(x)] = (weakref.ref(x), x._version)
+        return True
 
     def _absorbing_samples(self, side: TensorDictBase) -> tuple[dict, torch.Tensor]:
         """The data of ``side`` followed by one absorbing sample per terminated transition,
