@@ -10,7 +10,8 @@ The policy is the scripted expert by default (its episodes take ~10 s of simulat
 like a trained GAIL policy's) or a trained policy (``--checkpoint``: a ``policy.pt`` or a
 ``peg-train`` run dir). Prints, per worker count, the median wall time (min–max), the
 simulated control steps per second and the speed-up over one worker measured in the same
-run, then the machine and commit it was measured on.
+run, the same for the time inside MuJoCo's batch steps alone (the parallel part), then the
+machine and commit it was measured on.
 """
 
 from __future__ import annotations
@@ -41,22 +42,60 @@ def policy_for(checkpoint):
     return load_eval_policy(checkpoint).actor
 
 
-def run_once(workers: int, episodes: int, seed: int, checkpoint) -> tuple[float, int, dict]:
+def run_once(workers: int, episodes: int, seed: int, checkpoint) -> tuple[float, float, int, dict]:
+    """``(wall s, physics s, simulated control steps, summary)`` of one evaluation; physics
+    is the time inside MuJoCo's batch steps."""
     env = make_env(seed, num_envs=episodes, workers=workers)
     policy = policy_for(checkpoint)
-    steps = {"n": 0}
-    step = env.base_env.simulations.step
+    sims = env.base_env.simulations
+    count = {"steps": 0, "physics": 0.0}
+    step, batch_step = sims.step, sims.batch.step
 
     def counted(actions, ids=None):
-        steps["n"] += len(actions)
+        count["steps"] += len(actions)
         return step(actions, ids)
 
-    env.base_env.simulations.step = counted
+    def timed(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return batch_step(*args, **kwargs)
+        finally:
+            count["physics"] += time.perf_counter() - t
+
+    sims.step, sims.batch.step = counted, timed
     t0 = time.perf_counter()
     summary, _ = evaluate_policy(env, policy, episodes, seed=seed)
     wall = time.perf_counter() - t0
     env.close()
-    return wall, steps["n"], summary.to_dict()
+    return wall, count["physics"], count["steps"], summary.to_dict()
+
+
+def machine_scaling(workers: list[int], n: int, steps: int = 300, repeats: int = 3) -> dict[int, float]:
+    """Control steps/s of MuJoCo's batch alone (``n`` simulations of the task from their
+    reset states, pushing down, all active, no task or TorchRL work; median of ``repeats``
+    round-robin runs after a warm-up): how this machine's cores scale the physics."""
+    from mujoco import batch as mj_batch
+
+    from peg_torchrl.envs import SimTaskConfig
+    from peg_torchrl.envs.simulations import PegInHoleSimulations
+
+    sims = PegInHoleSimulations(SimTaskConfig(), n, 1)
+    sims.reset()
+    push = sims.model.actuator("wrench_slide_z").id
+    batches = {}
+    for w in workers:
+        batches[w] = mj_batch.Batch(sims.model, n, w, persistent=True)
+        batches[w].step(None, sims.n_substeps)  # warm-up: first-call allocations
+    rates: dict[int, list[float]] = {w: [] for w in workers}
+    for _ in range(repeats):
+        for w, batch in batches.items():
+            batch.state[:] = sims.batch.state  # the same reset states (and controls) every time
+            batch.bind("ctrl")[:, push] = -sims.config.actions.push_force_n
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                batch.step(None, sims.n_substeps)
+            rates[w].append(n * steps / (time.perf_counter() - t0))
+    return {w: float(np.median(r)) for w, r in rates.items()}
 
 
 def main(argv=None) -> int:
@@ -69,11 +108,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     walls: dict[int, list[float]] = {w: [] for w in args.workers}
+    physics: dict[int, list[float]] = {w: [] for w in args.workers}
     steps, summaries = {}, {}
     for _ in range(args.repeats):
         for w in args.workers:
-            wall, n, summary = run_once(w, args.episodes, args.seed, args.checkpoint)
+            wall, phys, n, summary = run_once(w, args.episodes, args.seed, args.checkpoint)
             walls[w].append(wall)
+            physics[w].append(phys)
             steps[w] = n
             summaries.setdefault(w, summary)
             if summary != summaries[w]:
@@ -93,11 +134,22 @@ def main(argv=None) -> int:
           f"round-robin repeats; success {reference['success_rate']:.0%}, insertion time mean "
           f"{reference['insertion_time_mean_s']:.2f} s (identical at every worker count)")
     base = float(np.median(walls[args.workers[0]]))
-    print(f"{'workers':>7s} {'wall s':>8s} {'[min-max]':>13s} {'steps/s':>9s} {'speed-up':>9s}")
+    base_physics = float(np.median(physics[args.workers[0]]))
+    print(f"{'workers':>7s} {'wall s':>8s} {'[min-max]':>13s} {'steps/s':>9s} {'speed-up':>9s} "
+          f"{'physics s':>10s} {'physics speed-up':>17s}")
     for w in args.workers:
-        med = float(np.median(walls[w]))
+        med, phys = float(np.median(walls[w])), float(np.median(physics[w]))
         print(f"{w:7d} {med:8.2f} {f'[{min(walls[w]):.2f}-{max(walls[w]):.2f}]':>13s} "
-              f"{steps[w] / med:9.0f} {base / med:9.2f}")
+              f"{steps[w] / med:9.0f} {base / med:9.2f} {phys:10.2f} {base_physics / phys:17.2f}")
+    lengths = np.array([e["steps"] for e in reference["episodes"]])
+    active = np.array([(lengths > t).sum() for t in range(int(lengths.max()))])
+    bounds = ", ".join(f"{w} workers {active.sum() / np.ceil(active / w).sum():.2f}x" for w in args.workers)
+    print(f"bound from the episodes' lengths ({lengths.min()}-{lengths.max()} steps; the last ones run "
+          f"alone), simulations of equal cost: {bounds}")
+    rates = machine_scaling(args.workers, args.episodes)
+    one = rates[args.workers[0]]
+    print(f"this machine, MuJoCo's batch alone ({args.episodes} simulations, all active): "
+          + ", ".join(f"{w} workers {r:.0f} steps/s ({r / one:.2f}x)" for w, r in rates.items()))
     print(f"measured {time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC, {available_cores()} cores, "
           f"load {os.getloadavg()[0]:.2f}, commit {commit}, mujoco {mujoco.__version__}")
     return 0

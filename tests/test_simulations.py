@@ -115,6 +115,15 @@ def test_a_non_finite_state_is_a_physics_failure_of_that_simulation():
     assert sims.observation[1, -1] == 1.0 and sims.observation[0, -1] == 0.0
 
 
+def test_docstring_examples_run():
+    import doctest
+
+    from peg_torchrl.envs import simulations
+
+    result = doctest.testmod(simulations, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0
+
+
 def test_workers_resolve_and_bad_values_are_refused():
     assert resolve_workers("auto", 1) == 1
     assert resolve_workers("auto", 64) == min(64, available_cores())

@@ -31,6 +31,7 @@ _EXPORTS = {
     "ScriptedExpert": "expert",
     "ScriptedExpertModule": "expert",
     "PegInHolePhysics": "physics",
+    "PegInHoleSimulations": "simulations",
     "PegInsertion": "task",
     "load": "task",
     "make_physics": "task",
