@@ -5,6 +5,7 @@ timed at 1, 2, ... workers, round robin, with the results checked identical.
     python benchmarks/eval_scaling.py                       # scripted expert, 1 and 2 workers
     python benchmarks/eval_scaling.py --workers 1 2 4 8 --repeats 3
     python benchmarks/eval_scaling.py --checkpoint outputs/train/<run>   # a trained policy
+    python benchmarks/eval_scaling.py --alternatives   # MuJoCo's batch vs TorchRL's ParallelEnv
 
 The policy is the scripted expert by default (its episodes take ~10 s of simulated time,
 like a trained GAIL policy's) or a trained policy (``--checkpoint``: a ``policy.pt`` or a
@@ -98,6 +99,44 @@ def machine_scaling(workers: list[int], n: int, steps: int = 300, repeats: int =
     return {w: float(np.median(r)) for w, r in rates.items()}
 
 
+class _EnvFactory:
+    """A picklable ``make_env`` for ParallelEnv's worker processes."""
+
+    def __init__(self, seed: int, num_envs: int):
+        self.seed, self.num_envs = seed, num_envs
+
+    def __call__(self):
+        torch.set_num_threads(1)
+        return make_env(self.seed, num_envs=self.num_envs, workers=1)
+
+
+def alternatives(n: int, seed: int, steps: int = 300, repeats: int = 3) -> dict[str, float]:
+    """Control steps/s of ``n`` simulations stepped together by the scripted expert, all
+    active (no tail), through: one env on 1 worker, one env on 2 workers (MuJoCo's batch),
+    and TorchRL's ``ParallelEnv`` of 2 processes of ``n // 2`` simulations each (the
+    transforms then run in the processes too). Median of ``repeats`` round-robin runs."""
+    from torchrl.envs import ParallelEnv
+    from torchrl.envs.utils import step_mdp
+
+    envs = {"one env, 1 worker": make_env(seed, num_envs=n, workers=1),
+            "one env, 2 workers": make_env(seed, num_envs=n, workers=2),
+            f"ParallelEnv, 2 processes x {n // 2}": ParallelEnv(2, _EnvFactory(seed, n // 2),
+                                                                 mp_start_method="spawn")}
+    rates: dict[str, list[float]] = {name: [] for name in envs}
+    for _ in range(repeats):
+        for name, env in envs.items():
+            policy = ScriptedExpert().as_module()
+            td = env.reset()
+            t0 = time.perf_counter()
+            with torch.no_grad():
+                for _ in range(steps):
+                    td = step_mdp(env.step(policy(td)), keep_other=True)
+            rates[name].append(n * steps / (time.perf_counter() - t0))
+    for env in envs.values():
+        env.close()
+    return {name: float(np.median(r)) for name, r in rates.items()}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
@@ -105,7 +144,17 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=1_000_000, help="peg-train's eval.seed")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--alternatives", action="store_true",
+                        help="only compare MuJoCo's batch with TorchRL's ParallelEnv, all simulations active")
     args = parser.parse_args(argv)
+    if args.alternatives:
+        rates = alternatives(args.episodes, args.seed, repeats=args.repeats)
+        one = next(iter(rates.values()))
+        print(f"{args.episodes} simulations, scripted expert, all active (300 steps), "
+              f"median of {args.repeats}:")
+        for name, rate in rates.items():
+            print(f"  {name:32s} {rate:7.0f} steps/s  {rate / one:5.2f}x")
+        return 0
     torch.set_num_threads(1)
     walls: dict[int, list[float]] = {w: [] for w in args.workers}
     physics: dict[int, list[float]] = {w: [] for w in args.workers}
