@@ -88,6 +88,38 @@ def test_a_recorded_episode_replays_exactly(teleop_run, tmp_path):
         assert torch.equal(replay[key], original[key]), key
 
 
+def test_the_viewer_sees_every_step(tmp_path, monkeypatch):
+    # the viewer holds the env's physics object: it must follow the simulation
+    import contextlib
+
+    import peg_torchrl.collection.teleop as teleop
+
+    seen = []
+
+    class Viewer:
+        def __init__(self, physics, key_callback=None):
+            self.physics = physics
+
+        def is_running(self):
+            return True
+
+        def lock(self):
+            return contextlib.nullcontext()
+
+        def show(self, left, right):
+            seen.append(self.physics.data.time)
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(teleop, "MujocoViewer", Viewer)
+    device = ReplayDevice(np.zeros((10, 6)), then=["quit"])
+    run_teleop(tmp_path / "v", device, n_episodes=1, viewer=True, realtime=False, progress=False,
+               max_ticks=100, **TASK)
+    stepped = [t for t in seen if t > 0]
+    assert len(stepped) >= 10 and stepped[:10] == pytest.approx([0.01 * k for k in range(1, 11)])
+
+
 def test_save_before_success_keeps_the_episode_only_with_save_failures(tmp_path):
     def session(path, save_failures):
         device = ReplayDevice(np.zeros((20, 6)), then=["save", "quit"])

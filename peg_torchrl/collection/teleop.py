@@ -270,6 +270,12 @@ class TeleopSession:
         self.status = TeleopStatus(target=n_episodes)
         self.ticks = 0
 
+    def _refresh_view(self) -> None:
+        """The simulated env's ``physics`` is a snapshot of its simulation, one object
+        refreshed in place on every access: reading it brings the state the viewer shows
+        (it holds that object's data) to this step."""
+        getattr(self.env, "physics", None)
+
     def _open_viewer(self):
         if self.viewer_option is True:
             return MujocoViewer(self.env.physics, key_callback=self.device.key_callback)
@@ -320,6 +326,8 @@ class TeleopSession:
                         td.set("action", torch.as_tensor(command, dtype=torch.float32))
                         with lock():
                             td = self.env.step(td)
+                            if viewer is not None:
+                                self._refresh_view()
                         steps.append(td.clone())
                         commands.append(command)
                         self._show_step(td.get("next"), command, len(steps))

@@ -277,8 +277,9 @@ class PegInHoleSimulations:
         return self.batch.bind("time").copy()
 
     def physics(self, i: int = 0) -> PegInHolePhysics:
-        """Simulation ``i`` as a :class:`PegInHolePhysics` (a copy of its whole ``MjData``
-        now, for rendering and inspection; writes to it do not reach the simulation)."""
+        """Simulation ``i`` as a :class:`PegInHolePhysics`, for rendering and inspection:
+        one object for every call, its ``MjData`` overwritten in place with simulation
+        ``i``'s whole ``MjData`` now (writes to it do not reach the simulation)."""
         if not 0 <= i < self.n:
             raise ValueError(f"i={i!r} is invalid: expected a simulation in 0..{self.n - 1}")
         if self._physics is None:

@@ -74,8 +74,10 @@ class PegInHoleEnv(EnvBase):
 
     @property
     def physics(self):
-        """The first simulation as a ``PegInHolePhysics``, copied now (its ``.data`` is a
-        snapshot of the simulation's ``MjData``; see :meth:`PegInHoleSimulations.physics`)."""
+        """The first simulation as a ``PegInHolePhysics``: one object, whose ``.data`` is
+        refreshed in place from the simulation's ``MjData`` on every access (a viewer
+        holding it shows the state of the last access; writes to it do not reach the
+        simulation). See :meth:`PegInHoleSimulations.physics`."""
         return self.simulations.physics(0)
 
     # --- EnvBase --------------------------------------------------------------------
