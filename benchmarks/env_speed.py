@@ -5,6 +5,7 @@ the default 6 µm task, so every loop simulates the same contacts.
 
     python benchmarks/env_speed.py [--steps 3000] [--batch 1 8 32] [--repeats 3]
     python benchmarks/env_speed.py --mj-options     # raw mj_step under other MuJoCo options
+    python benchmarks/env_speed.py --transforms --batch 1 20   # what each transform costs per call
 
 ``--mj-options`` times only the physics, with one MuJoCo option changed per loop: what the
 solver settings could buy towards a faster simulation. Every variant but the default
@@ -160,12 +161,59 @@ def env_loops(actions, seed, n_substeps: int, batches) -> list:
     return loops
 
 
+def transform_costs(actions, seed, batch: int) -> tuple[list[tuple[str, float]], float]:
+    """Per-call cost (µs) of each transform of ``make_env``'s chain, on ``batch``
+    simulations (``None``-batched for 1) replaying ``actions``: the time inside each
+    transform's ``_step`` and ``_reset``, and the whole env step (physics excluded)."""
+    env = make_env(seed=seed, num_envs=None if batch == 1 else batch, time_limit_s=1e6, workers=1)
+    sims = env.base_env.simulations
+    physics = {"s": 0.0}
+    batch_step = sims.batch.step
+
+    def timed_physics(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return batch_step(*args, **kwargs)
+        finally:
+            physics["s"] += time.perf_counter() - t
+
+    sims.batch.step = timed_physics
+    spent: dict[int, float] = {}
+    for k, transform in enumerate(env.transform):
+        for name in ("_step", "_reset"):
+            fn = getattr(transform, name)
+
+            def timed(*args, _fn=fn, _k=k, **kwargs):
+                t = time.perf_counter()
+                try:
+                    return _fn(*args, **kwargs)
+                finally:
+                    spent[_k] = spent.get(_k, 0.0) + time.perf_counter() - t
+
+            setattr(transform, name, timed)
+    td = env.reset()
+    eye = torch.eye(4, dtype=torch.int64)
+    one_hots = [eye[a].expand(env.action_spec.shape).clone() for a in actions]
+    t0 = time.perf_counter()
+    for a in one_hots:
+        td["action"] = a
+        td, td_next = env.step_and_maybe_reset(td)
+        td = td_next
+    wall = time.perf_counter() - t0 - physics["s"]
+    n = len(one_hots)
+    rows = [(repr(t).split("(")[0] + f" {list(getattr(t, 'in_keys', []))[:2]}", 1e6 * spent.get(k, 0.0) / n)
+            for k, t in enumerate(env.transform)]
+    return rows, 1e6 * wall / n
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--batch", type=int, nargs="+", default=[1, 8, 32])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=3, help="round-robin repeats of every loop")
+    parser.add_argument("--transforms", action="store_true",
+                        help="only the per-call cost of each transform (and of the env step without physics)")
     parser.add_argument("--mj-options", action="store_true",
                         help="only raw mj_step, under MuJoCo option variants (ratios to the default)")
     args = parser.parse_args(argv)
@@ -173,6 +221,14 @@ def main(argv=None) -> int:
     cfg = SimTaskConfig()
     actions = record_actions(args.seed, args.steps)
     seed = args.seed
+    if args.transforms:
+        for b in args.batch:
+            rows, total = transform_costs(actions, seed, b)
+            print(f"batch {b}: env step without physics {total:.0f} us per call, of which the transforms:")
+            for name, us in rows:
+                print(f"  {name:60s} {us:6.0f} us")
+            print(f"  {'(all transforms)':60s} {sum(us for _, us in rows):6.0f} us")
+        return 0
     if args.mj_options:
         loops = mj_option_loops(actions, seed)
     else:
