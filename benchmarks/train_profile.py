@@ -207,7 +207,7 @@ def profile(overrides: list[str], run_dir: Path) -> dict:
     clock._t = t0
     result = train(cfg, run_dir, user_overrides=overrides, base_dir=ROOT)
     clock._charge()
-    wall = time.perf_counter() - t0
+    wall = clock._t - t0  # the charges tile [t0, the last charge]: they sum to it
     seconds = {c: clock.seconds.get(c, 0.0) for c in CATEGORIES}
     physics = seconds["physics"]
     ev = result.get("eval") or {}
