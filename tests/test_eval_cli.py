@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_module
@@ -63,6 +64,35 @@ def test_eval_of_a_run_dir_writes_summary_and_figures(run_dir, tmp_path):
     sizes = {name: image_size(tmp_path / f"{name}.png") for name in names}
     assert sizes == {"fig7_traces": (800, 750), "fig8_training": (750, 780), "fig9_actions": (1000, 700)}
     assert set(out["figures"]) == {"fig7", "fig8", "fig9"}
+
+
+def test_a_policy_that_always_succeeds_gets_its_fig9(tmp_path):
+    # every episode a success: the Wilson interval's upper end is the rate, the plot draws
+    from peg_torchrl.evaluation.metrics import EpisodeResult
+    from peg_torchrl.evaluation.plots import plot_untrained_vs_trained
+
+    def episodes(success):
+        trace = {"action": np.ones(50, dtype=int)}
+        return [EpisodeResult(success=success, duration_s=0.5 if success else 1.5, max_penetration_um=0.0,
+                              physics_error=False, final_depth_mm=3.0, steps=50, outcome="success" if success
+                              else "slow", trace=trace if i == 0 else None) for i in range(4)]
+
+    out = plot_untrained_vs_trained(episodes(False), episodes(True), tmp_path / "fig9.png")
+    assert image_size(out) == (1000, 700)
+
+
+def test_a_failing_figure_never_loses_the_evaluation(tmp_path, monkeypatch):
+    from peg_torchrl.evaluation import plots
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("no figure today")
+
+    monkeypatch.setattr(plots, "plot_traces", broken)
+    with pytest.warns(UserWarning, match="figures failed .RuntimeError: no figure today.; the results are"):
+        out = evaluate_config(eval_cfg("policy=push", "n_episodes=1", "traces=1"), tmp_path)
+    data = json.loads((tmp_path / "eval.json").read_text())
+    assert data["n_episodes"] == 1 and data["figures_error"] == "RuntimeError: no figure today"
+    assert out["n_episodes"] == 1 and (tmp_path / "eval.md").is_file()
 
 
 def test_fig8_reads_the_csv_logs_of_the_run(run_dir, tmp_path, capsys):

@@ -41,6 +41,15 @@ def test_wilson_interval_hand_computed():
         wilson_interval(11, 10)
 
 
+@pytest.mark.parametrize("n", [1, 4, 10, 50, 100])
+def test_wilson_interval_holds_the_rate_at_the_ends(n):
+    # k/k once gave an upper bound of 0.9999999999999999: below the rate, a negative error bar
+    assert wilson_interval(n, n)[1] == 1.0 and wilson_interval(0, n)[0] == 0.0
+    for k in range(n + 1):
+        lo, hi = wilson_interval(k, n)
+        assert 0.0 <= lo <= k / n <= hi <= 1.0
+
+
 def test_failures_count_at_the_time_limit():
     assert insertion_time(True, 123, 0.01, 30.0) == pytest.approx(1.23)
     assert insertion_time(False, 123, 0.01, 30.0) == 30.0       # e.g. a physics error at 1.23 s

@@ -51,7 +51,11 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # The interval holds p: exactly 1 (0) at n (0) successes, which rounding would miss
+    # (4/4 gave an upper bound of 0.9999999999999999, below the rate).
+    lo = 0.0 if successes == 0 else min(p, max(0.0, centre - half))
+    hi = 1.0 if successes == n else max(p, min(1.0, centre + half))
+    return lo, hi
 
 
 def episode_outcome(success: bool, physics_error: bool, depth_mm, control_timestep_s: float = 0.01,

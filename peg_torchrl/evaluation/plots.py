@@ -180,7 +180,8 @@ def plot_untrained_vs_trained(untrained: list[EpisodeResult], trained: list[Epis
         lo, hi = s.success_ci95
         rate = s.success_rate * 100
         ax_s.bar(x, rate, color=f"C{x}", alpha=0.8)
-        ax_s.errorbar(x, rate, yerr=[[rate - lo * 100], [hi * 100 - rate]], color="k", capsize=5)
+        ax_s.errorbar(x, rate, yerr=[[max(0.0, rate - lo * 100)], [max(0.0, hi * 100 - rate)]], color="k",
+                      capsize=5)
         times = [e.duration_s for e in eps]
         ax_t.boxplot(times, positions=[x], widths=0.5)
         jitter = np.linspace(-0.15, 0.15, len(times))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any, Optional
 
@@ -135,9 +136,18 @@ def evaluate_config(cfg: DictConfig, run_dir, explicit: Optional[set] = None,
         markdown += "\n" + u_summary.markdown(f"untrained (same architecture), {cfg.n_episodes} episodes")
         lines.append(f"untrained policy, {cfg.n_episodes} episodes: {u_summary.line()}")
     dt = env.base_env.config.episode.control_timestep_s if hasattr(env, "base_env") else 0.01
+    # The results first: a figure or a video that fails never loses the evaluation.
+    _write_text(run_dir / cfg.output, json.dumps(out, indent=2, default=str))
+    _write_text(run_dir / "eval.md", markdown)
     if cfg.plots:
         source = Path(loaded.source) if loaded is not None else None
-        out["figures"] = _figures(run_dir, episodes, untrained_eps, label, dt, lines, source)
+        try:
+            out["figures"] = _figures(run_dir, episodes, untrained_eps, label, dt, lines, source)
+        except Exception as exc:  # noqa: BLE001 - a plot must not cost the results
+            message = f"figures failed ({type(exc).__name__}: {exc}); the results are saved"
+            warnings.warn(message, stacklevel=2)
+            lines.append(message)
+            out["figures_error"] = f"{type(exc).__name__}: {exc}"
     if cfg.video:
         from peg_torchrl.evaluation.video import record_video
 
