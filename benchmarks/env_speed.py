@@ -161,10 +161,11 @@ def env_loops(actions, seed, n_substeps: int, batches) -> list:
     return loops
 
 
-def transform_costs(actions, seed, batch: int) -> tuple[list[tuple[str, float]], float]:
+def transform_costs(actions, seed, batch: int) -> tuple[list[tuple[str, float]], float, float]:
     """Per-call cost (µs) of each transform of ``make_env``'s chain, on ``batch``
     simulations (``None``-batched for 1) replaying ``actions``: the time inside each
-    transform's ``_step`` and ``_reset``, and the whole env step (physics excluded)."""
+    transform's ``_step`` and ``_reset``, the whole env step and the simulations' own
+    Python (actions → wrenches, rules, observations), physics excluded from both."""
     env = make_env(seed=seed, num_envs=None if batch == 1 else batch, time_limit_s=1e6, workers=1)
     sims = env.base_env.simulations
     physics = {"s": 0.0}
@@ -178,6 +179,17 @@ def transform_costs(actions, seed, batch: int) -> tuple[list[tuple[str, float]],
             physics["s"] += time.perf_counter() - t
 
     sims.batch.step = timed_physics
+    task = {"s": 0.0}
+    sims_step = sims.step
+
+    def timed_task(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return sims_step(*args, **kwargs)
+        finally:
+            task["s"] += time.perf_counter() - t
+
+    sims.step = timed_task
     spent: dict[int, float] = {}
     for k, transform in enumerate(env.transform):
         for name in ("_step", "_reset"):
@@ -203,7 +215,7 @@ def transform_costs(actions, seed, batch: int) -> tuple[list[tuple[str, float]],
     n = len(one_hots)
     rows = [(repr(t).split("(")[0] + f" {list(getattr(t, 'in_keys', []))[:2]}", 1e6 * spent.get(k, 0.0) / n)
             for k, t in enumerate(env.transform)]
-    return rows, 1e6 * wall / n
+    return rows, 1e6 * wall / n, 1e6 * (task["s"] - physics["s"]) / n
 
 
 def main(argv=None) -> int:
@@ -223,8 +235,9 @@ def main(argv=None) -> int:
     seed = args.seed
     if args.transforms:
         for b in args.batch:
-            rows, total = transform_costs(actions, seed, b)
-            print(f"batch {b}: env step without physics {total:.0f} us per call, of which the transforms:")
+            rows, total, task = transform_costs(actions, seed, b)
+            print(f"batch {b}: env step without physics {total:.0f} us per call; the simulations' own "
+                  f"Python {task:.0f} us; the transforms:")
             for name, us in rows:
                 print(f"  {name:60s} {us:6.0f} us")
             print(f"  {'(all transforms)':60s} {sum(us for _, us in rows):6.0f} us")

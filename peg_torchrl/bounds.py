@@ -45,7 +45,6 @@ class Bounds:
     finite: bool = True
     unit: str = ""
     note: str = ""
-    words: tuple = ()
 
     def expected(self) -> str:
         """The allowed values in words (``> 0 mm``, ``in [0, 90) deg``, ``one of (...)``)."""
@@ -66,8 +65,6 @@ class Bounds:
                 text += f" {self.unit}"
             if self.integer:
                 text = f"an integer {text}" if (low or high) else "an integer"
-        if self.words:
-            text += "".join(f" or {w!r}" for w in self.words)
         if self.optional:
             text += " or None"
         if self.note:
@@ -77,8 +74,6 @@ class Bounds:
     def admits(self, value: Any) -> bool:
         if value is None:
             return self.optional
-        if isinstance(value, str) and value in self.words:
-            return True
         if self.choices is not None:
             return value in self.choices
         if isinstance(value, bool) or not isinstance(value, (int, float)):

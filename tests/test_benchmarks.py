@@ -1,13 +1,11 @@
-"""The profile benchmark still attributes a run's whole wall time: its categories sum to
-the wall, the physics it charges is the steps the run simulated (a smoke run in a process
-of its own: the benchmark patches the library's classes)."""
+"""The profile benchmark still finds what it times: every category gets time and little is
+left unattributed, and the physics it counts is the steps the run simulated (a smoke run in
+a process of its own: the benchmark patches the library's classes)."""
 
 import json
 import subprocess
 import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,8 +19,12 @@ def test_train_profile_accounts_for_the_whole_run(tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     report = json.loads(out.read_text())
     seconds = report["seconds"]
-    assert sum(seconds.values()) == pytest.approx(report["wall_s"], rel=1e-6)
-    assert seconds["physics"] > 0 and seconds["PPO update"] > 0 and seconds["discriminator"] > 0
+    # every category is reached, and little is left unattributed (a renamed function the
+    # benchmark patches would fall through to "other")
+    for category in ("physics", "task Python", "TorchRL env, transforms, rollout", "policy inference",
+                     "PPO update", "discriminator", "held-out evaluation", "checkpoint and log I/O", "setup"):
+        assert seconds[category] > 0, category
+    assert seconds["other"] < 0.1 * report["wall_s"]
     # one training episode and one held-out episode of the 2.5 s smoke task, demos recorded
     assert report["control_steps"] >= 2 * 250
     assert "physics" in done.stdout and "wall / physics" in done.stdout

@@ -89,8 +89,6 @@ class EpisodeRules:
 def depth_mm(z_mm):
     """Insertion depth of the tip at height ``z_mm`` (hole frame), mm: 0 while above
     (a scalar, or an array of them)."""
-    if np.ndim(z_mm) == 0:
-        return max(0.0, -z_mm)
     depth = np.negative(z_mm)
     return np.where(depth > 0.0, depth, 0.0)  # what max(0.0, -z) gives, -0.0 included
 

@@ -8,6 +8,7 @@ import numpy as np
 from dm_control import mujoco
 from mujoco import mjtWarning
 
+from peg_torchrl.envs.contract import depth_mm
 from peg_torchrl.envs.model import JOINTS
 
 #: The MuJoCo warnings that mean the physics failed (MuJoCo resets the state after them).
@@ -26,7 +27,7 @@ def rpy_deg(xmat) -> tuple[float, float, float]:
             math.degrees(math.atan2(r[3], r[0])))
 
 
-def penetration_um(contacts: np.ndarray) -> np.ndarray:
+def penetration_from_contacts_um(contacts: np.ndarray) -> np.ndarray:
     """Deepest contact penetration, µm (0 without contacts), from ``peg_contacts`` sensor
     readings ``(..., slots, 5)`` (:data:`~peg_torchrl.envs.model.CONTACT_SLOT`)."""
     found, dist = contacts[..., 0, 0], contacts[..., 0, 4]
@@ -34,13 +35,21 @@ def penetration_um(contacts: np.ndarray) -> np.ndarray:
     return np.where((found > 0) & (depth > 0.0), depth, 0.0)  # max(0, -1e6 dist) when found
 
 
-def contact_normal_force_n(contacts: np.ndarray) -> np.ndarray:
+def normal_force_from_contacts_n(contacts: np.ndarray) -> np.ndarray:
     """Total normal force of the peg's contacts, N, from ``peg_contacts`` readings
     ``(..., slots, 5)`` (the slots hold the first ``found`` contacts, deepest first)."""
     slots = contacts.shape[-2]
     found = contacts[..., 0, 0]
     used = np.arange(slots) < found[..., None]
     return np.where(used, np.abs(contacts[..., 1]), 0.0).sum(-1)
+
+
+def state_failed(warning_counts: np.ndarray, previous_counts: np.ndarray, qpos: np.ndarray) -> np.ndarray:
+    """The physics failed since the last check: a :data:`FAILURE_WARNINGS` count rose, or
+    the state is not finite (MuJoCo resets the state on such warnings: its values are
+    garbage). Per simulation over the last axis (``(..., warnings)``, ``(..., nq)``); one
+    sum is finite iff every entry is (an overflow to inf only errs on the safe side)."""
+    return (warning_counts > previous_counts).any(axis=-1) | ~np.isfinite(qpos.sum(axis=-1))
 
 
 class PegInHolePhysics(mujoco.Physics):
@@ -84,7 +93,7 @@ class PegInHolePhysics(mujoco.Physics):
 
     def insertion_depth_mm(self) -> float:
         """How far the tip is below the hole's top surface, mm (0 while above)."""
-        return max(0.0, -1e3 * float(self.data.ptr.site_xpos[self._tip_id, 2]))
+        return float(depth_mm(1e3 * float(self.data.ptr.site_xpos[self._tip_id, 2])))
 
     # --- wrench ---------------------------------------------------------------------
     def wrist_wrench(self) -> np.ndarray:
@@ -124,20 +133,18 @@ class PegInHolePhysics(mujoco.Physics):
 
     def max_penetration_um(self) -> float:
         """Deepest contact penetration right now, µm (0 without contacts)."""
-        return float(penetration_um(self.contact_readings()))
+        return float(penetration_from_contacts_um(self.contact_readings()))
 
     def contact_normal_force_n(self) -> float:
         """Total normal force of the peg's contacts right now, N."""
-        return float(contact_normal_force_n(self.contact_readings()))
+        return float(normal_force_from_contacts_n(self.contact_readings()))
 
     def reset_failure_monitor(self) -> None:
         self._warning_count[:] = self.data.ptr.warning.number[FAILURE_WARNINGS]
 
     def solver_failed(self) -> bool:
-        """True if MuJoCo flagged a bad qacc/qpos/qvel since the last check, or the state is
-        not finite (MuJoCo resets the state on such warnings: its values are garbage)."""
+        """True if the physics failed since the last check (:func:`state_failed`)."""
         counts = self.data.ptr.warning.number[FAILURE_WARNINGS]
-        failed = bool((counts > self._warning_count).any())
+        failed = bool(state_failed(counts, self._warning_count, self.data.ptr.qpos))
         self._warning_count[:] = counts
-        # One sum is finite iff every entry is (an overflow to inf only errs on the safe side).
-        return failed or not math.isfinite(float(self.data.ptr.qpos.sum()))
+        return failed

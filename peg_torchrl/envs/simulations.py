@@ -31,9 +31,10 @@ from peg_torchrl.envs.model import JOINTS, MM, build_mjcf
 from peg_torchrl.envs.physics import (
     FAILURE_WARNINGS,
     PegInHolePhysics,
-    contact_normal_force_n,
-    penetration_um,
+    normal_force_from_contacts_n,
+    penetration_from_contacts_um,
     rpy_deg,
+    state_failed,
 )
 
 Workers = Union[int, str]
@@ -67,13 +68,6 @@ def resolve_workers(workers: Workers, n: int, name: str = "workers",
         raise error(f"{name}={workers!r} is invalid: expected 'auto' or an int in 1..{n} "
                     f"(at most one thread per simulation; the largest batch here has {n})")
     return int(workers)
-
-
-def check_workers(workers: Workers, n: int, name: str = "env.workers",
-                  error: type[Exception] = ValueError) -> None:
-    """Check a config's ``workers`` against the largest batch ``n`` it will step (at
-    composition, before anything is built): :func:`resolve_workers`'s rule and message."""
-    resolve_workers(workers, n, name, error)
 
 
 def _columns(field: np.ndarray, index) -> np.ndarray:
@@ -140,6 +134,8 @@ class PegInHoleSimulations:
         contacts = model.sensor("peg_contacts")
         adr, dim = contacts.adr[0], contacts.dim[0]
         self._contacts = sensordata[:, adr:adr + dim].reshape(self.n, -1, 5)
+        if not np.shares_memory(self._contacts, sensordata):  # a copy would never refresh
+            raise RuntimeError("the peg_contacts sensor readings are not a view of the batch's sensordata")
         self._warning_counts = _columns(b.warning[:, :, 1], np.sort(FAILURE_WARNINGS))  # any() of them
         self._disable = b.expand("opt.disableflags")
         self._flags = int(model.opt.disableflags)
@@ -227,12 +223,9 @@ class PegInHoleSimulations:
         rules = self.rules
         steps = self.steps[rows] + 1
         self.steps[rows] = steps
-        pen = penetration_um(self._contacts[rows])
+        pen = penetration_from_contacts_um(self._contacts[rows])
         counts = self._warning_counts[rows]
-        fault = (counts > self._warnings[rows]).any(axis=1)
-        # one sum per simulation is finite iff every entry is (MuJoCo's reset after a bad
-        # state leaves garbage otherwise)
-        fault |= ~np.isfinite(self._qpos[rows].sum(axis=1))
+        fault = state_failed(counts, self._warnings[rows], self._qpos[rows])
         if raised is not None:
             fault |= raised
         self._warnings[rows] = counts
@@ -258,7 +251,7 @@ class PegInHoleSimulations:
         for j in range(k):
             pose[j, 3:] = rpy_deg(xmat[j])
         obs[rows, cols["pose"]] = pose
-        wrench = obs[rows, cols["wrench"]] if isinstance(rows, slice) else np.empty((k, 6))
+        wrench = np.empty((k, 6))  # the load on the wrist: minus the sensor's reading
         np.negative(self._force[rows], out=wrench[:, :3])
         np.negative(self._torque[rows], out=wrench[:, 3:])
         obs[rows, cols["wrench"]] = wrench
@@ -270,7 +263,7 @@ class PegInHoleSimulations:
     # --- readings beyond the observation ------------------------------------------------------
     def contact_normal_force_n(self) -> np.ndarray:
         """Total normal force of each simulation's peg contacts after its last call, N ``(n,)``."""
-        return contact_normal_force_n(self._contacts)
+        return normal_force_from_contacts_n(self._contacts)
 
     def time_s(self) -> np.ndarray:
         """Simulated time of each simulation's episode, s ``(n,)``."""

@@ -200,4 +200,4 @@ def make_env(
 SimEnvConfig = signature_config(
     make_env, name="SimEnvConfig", path="peg_torchrl.envs.make_env",
     fields=("clearance_um", "task", "num_envs", "workers", "window", "eps", "history", "obs_keys"),
-    types={"task": SimTaskConfig}, bounds={"workers": dict(ge=1, integer=True, words=("auto",))})
+    types={"task": SimTaskConfig})  # workers: checked by resolve_workers against the run's batches

@@ -68,9 +68,9 @@ def _validate(cfg: DictConfig) -> str:
     if cfg.video and cfg.video_opts.episodes < 1:
         raise EvalConfigError(f"video_opts.episodes={cfg.video_opts.episodes} is invalid: expected >= 1")
     if "workers" in cfg.env:  # the simulated env: at most one thread per simulation
-        from peg_torchrl.envs.simulations import check_workers
+        from peg_torchrl.envs.simulations import resolve_workers
 
-        check_workers(cfg.env.workers, cfg.env.get("num_envs") or 1, "env.workers", EvalConfigError)
+        resolve_workers(cfg.env.workers, cfg.env.get("num_envs") or 1, "env.workers", EvalConfigError)
     return policy
 
 

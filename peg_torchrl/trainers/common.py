@@ -16,7 +16,7 @@ from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, set_exploration_
 
 from peg_torchrl.bounds import require, validate_mapping
 from peg_torchrl.collection.configs import ScriptedDemosConfig
-from peg_torchrl.envs.simulations import check_workers
+from peg_torchrl.envs.simulations import resolve_workers
 from peg_torchrl.envs.specs import unbatched_specs
 from peg_torchrl.evaluation import EpisodeResult, Summary
 from peg_torchrl.evaluation.metrics import evaluate_policy
@@ -40,7 +40,7 @@ def validate_config(cfg: DictConfig) -> None:
     if cfg.demos.source == "scripted":
         validate_mapping(cfg.demos, ScriptedDemosConfig, "demos", ConfigError)
     if "workers" in cfg.env:
-        check_workers(cfg.env.workers, largest_batch(cfg), "env.workers", ConfigError)
+        resolve_workers(cfg.env.workers, largest_batch(cfg), "env.workers", ConfigError)
 
 
 def largest_batch(cfg: DictConfig) -> int:
