@@ -9,6 +9,7 @@ defaults:
   - env: sim
   - demos: scripted
   - device: keyboard
+  - override hydra/job_logging: peg
   - _self_
 
 seed: 0
@@ -17,6 +18,8 @@ plot: false
 plot_episode: -1
 
 hydra:
+  job:
+    name: peg-collect        # <run dir>/peg-collect.log
   run:
     dir: outputs/collect/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

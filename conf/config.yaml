@@ -15,6 +15,9 @@ defaults:
   - logger: csv
   - _self_
   - optional experiment: null
+  # an experiment's sizes for the chosen algorithm: conf/experiment_algo/<experiment>_<algo>.yaml
+  - optional experiment_algo@algo: ${experiment}_${algo}
+  - override hydra/job_logging: peg
 
 seed: 0
 n_demos: 8          # demonstrations recorded into demos.path when it holds fewer
@@ -29,6 +32,8 @@ checkpoint:
   keep: 3
 
 hydra:
+  job:
+    name: peg-train        # <run dir>/peg-train.log
   run:
     dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

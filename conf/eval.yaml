@@ -9,6 +9,7 @@
 defaults:
   - eval_schema
   - env: sim
+  - override hydra/job_logging: peg
   - _self_
 
 seed: 0
@@ -27,6 +28,8 @@ video_opts:
   height: 360
 
 hydra:
+  job:
+    name: peg-eval        # <run dir>/peg-eval.log
   run:
     dir: outputs/eval/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -1,9 +1,23 @@
-"""Command-line entry points (Hydra apps)."""
+"""Command-line entry points (Hydra apps): ``peg-train``, ``peg-eval``, ``peg-collect``
+and ``peg-report``.
+
+Each Hydra command first composes and checks its config with the schema snapshot
+(:mod:`peg_torchrl.conf_snapshot`) and the light checks (:mod:`peg_torchrl.config_checks`)
+before torch, TorchRL or MuJoCo are imported: a bad key or value is one line on stderr and
+exit status 2, within a second, and leaves no run directory behind. Errors of the user's
+input found later (a checkpoint of another config, demonstrations of another task) are one
+line and status 2 too; a bug is a traceback."""
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import itertools
 import json
+import re
+import shutil
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import hydra
@@ -11,14 +25,28 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from peg_torchrl.conf_schema import register
+from peg_torchrl import config_checks
+from peg_torchrl.conf_snapshot import register
+from peg_torchrl.headless import choose_offscreen_backend
 
 register()
-
 
 #: Overrides whose key moved: old key -> its new spelling (refused with that message).
 RENAMED = {"discriminator.absorbing": "algo.loss.absorbing (the GAIL loss builds the discriminator's "
                                       "absorbing input from it)"}
+
+#: At most this many jobs of a multirun's sweep are composed and checked up front.
+MAX_PREFLIGHT_JOBS = 64
+
+
+class CommandError(ValueError):
+    """A bad command line: its message is printed alone (``<prog>: <message>``), status 2."""
+
+
+def fail(prog: str, message) -> None:
+    """Print ``<prog>: <message>`` as one line on stderr and exit with status 2."""
+    print(f"{prog}: {' '.join(str(message).split())}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 def check_renamed(prog: str, argv: list[str]) -> None:
@@ -26,19 +54,150 @@ def check_renamed(prog: str, argv: list[str]) -> None:
     for arg in argv:
         key = arg.split("=", 1)[0].lstrip("+~")
         if key in RENAMED:
-            print(f"{prog}: {key} is now {RENAMED[key]}", file=sys.stderr)
-            raise SystemExit(2)
+            fail(prog, f"{key} is now {RENAMED[key]}")
 
 
-def _with_renames(prog: str, app):
-    """``app`` (a Hydra main) after :func:`check_renamed` on the command line."""
+def _chain(exc: BaseException):
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        yield exc
+        exc = exc.__cause__ or exc.__context__
 
-    def main():
-        check_renamed(prog, sys.argv[1:])
-        return app()
+
+_MISSING_CHOICE = re.compile(r"Could not find '(?P<group>[^']+)/(?P<name>[^'/]+)'")
+
+
+def composition_message(exc: BaseException) -> str:
+    """One line for a Hydra/OmegaConf composition error, naming the key, the value and
+    what is allowed (Hydra's own hint to append with ``+`` is dropped: an unknown key is
+    an error with or without it)."""
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationError
+
+    for err in _chain(exc):
+        full_key = getattr(err, "full_key", None)
+        if isinstance(err, (ConfigKeyError, ConfigAttributeError)) and full_key:
+            path, _, key = str(full_key).rpartition(".")
+            kind = getattr(err, "object_type", None)
+            if isinstance(kind, type) and dataclasses.is_dataclass(kind):
+                allowed = [f.name for f in dataclasses.fields(kind) if not f.name.startswith("_")]
+                return config_checks.unknown_key_message(path, key, allowed)
+            return f"{full_key} is not a setting"
+        if isinstance(err, ValidationError) and full_key:
+            return f"{full_key}: {str(err).splitlines()[0]}"
+    text = str(exc)
+    found = _MISSING_CHOICE.search(text)
+    if found:
+        options = [o for o in re.findall(r"^\t(\S+)$", text, flags=re.M) if not o.endswith("_schema")]
+        group = found["group"]
+        expected = f": expected one of {', '.join(options)}" if options else ""
+        return f"{group}={found['name']} is not a choice of {group}{expected}"
+    lines = [line.strip() for line in text.splitlines()
+             if line.strip() and "HYDRA_FULL_ERROR" not in line and not line.strip().startswith("To append")]
+    return "; ".join(lines) or type(exc).__name__
+
+
+def _jobs(overrides: list[str], parsed: list) -> list[tuple[str, ...]]:
+    """The override lists of a multirun's jobs (the first :data:`MAX_PREFLIGHT_JOBS`)."""
+    choices = []
+    for text, override in zip(overrides, parsed):
+        values = None
+        if override.is_sweep_override():
+            try:
+                values = list(override.sweep_string_iterator())
+            except Exception:  # an interval or tagged sweep for a sweeper plugin: not expandable
+                values = None
+        if values is None:
+            choices.append([text])
+        else:
+            prefix = text.split("=", 1)[0]
+            choices.append([f"{prefix}={v}" for v in values])
+    return list(itertools.islice(itertools.product(*choices), MAX_PREFLIGHT_JOBS))
+
+
+def preflight(prog: str, config_name: str, check: Callable, argv: list[str]) -> None:
+    """Compose ``config_name`` with the command line's overrides (every job of a multirun,
+    up to :data:`MAX_PREFLIGHT_JOBS`) and run ``check`` on each config; a failure is one
+    line and exit status 2. Hydra's own options (``--help``, ``--cfg``, ``--info`` ...) are
+    left to Hydra."""
+    from hydra import compose, initialize_config_module
+    from hydra._internal.utils import get_args_parser
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    args = get_args_parser().parse_args(argv)  # a bad option: argparse's usage line, status 2
+    if (args.help or args.hydra_help or args.cfg or args.info or args.shell_completion or args.config_path
+            or args.config_name or args.config_dir or args.experimental_rerun):
+        return
+    overrides = list(args.overrides)
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception as exc:
+        fail(prog, composition_message(exc))
+    sweeps = [o for o in parsed if o.is_sweep_override()]
+    if sweeps and not args.multirun:
+        key = sweeps[0].get_key_element()
+        fail(prog, f"{sweeps[0].input_line} sweeps {key}: add -m (--multirun) for one job per value, "
+                   f"or write {key}=[...] for a list")
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3", job_name=prog):
+            for job in (_jobs(overrides, parsed) if args.multirun else [tuple(overrides)]):
+                try:
+                    cfg = compose(config_name=config_name, overrides=list(job))
+                except Exception as exc:
+                    fail(prog, composition_message(exc))
+                try:
+                    config_checks.fold_clearance(cfg)
+                    check(cfg)
+                except ValueError as exc:  # ConfigError, and the task's own checks
+                    fail(prog, str(exc))
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def _hydra_command(prog: str, config_name: str, check: Callable, app: Callable) -> Callable[[], None]:
+    """The console entry point of a Hydra ``app``: an offscreen renderer when headless, moved keys, the
+    preflight composition and checks, then Hydra."""
+
+    def main() -> None:
+        choose_offscreen_backend()
+        argv = sys.argv[1:]
+        check_renamed(prog, argv)
+        preflight(prog, config_name, check, argv)
+        app()
 
     main.__doc__ = app.__doc__
     return main
+
+
+def user_errors(*more: type) -> tuple:
+    """The errors of the user's input a command reports in one line (and ``more``)."""
+    from peg_torchrl.artifacts.checkpoint import CheckpointError
+    from peg_torchrl.artifacts.loading import PolicyLoadError
+    from peg_torchrl.conf_snapshot import StaleSnapshotError
+    from peg_torchrl.data.store import DemoDataError
+
+    return (config_checks.ConfigError, CheckpointError, PolicyLoadError, DemoDataError, StaleSnapshotError,
+            CommandError, *more)
+
+
+def _holds_only_hydra_files(run_dir: Path) -> bool:
+    return run_dir.is_dir() and all(p.name == ".hydra" or p.suffix == ".log" for p in run_dir.iterdir())
+
+
+@contextlib.contextmanager
+def reported(prog: str, run_dir, errors: Callable[[], tuple] = user_errors):
+    """Run a command's body: an error of ``errors()`` is one line and exit status 2, and a
+    run dir holding nothing but Hydra's own files is removed (a failed start leaves none)."""
+    try:
+        yield
+    except Exception as exc:
+        if not isinstance(exc, errors()):
+            raise
+        if _holds_only_hydra_files(Path(run_dir)):
+            shutil.rmtree(run_dir, ignore_errors=True)
+        fail(prog, str(exc))
 
 
 @hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="eval")
@@ -49,16 +208,22 @@ def _eval_app(cfg: DictConfig) -> dict:
     ``sweep=DIR`` aggregates a multirun dir. See docs/evaluation.md."""
     from hydra.utils import get_original_cwd
 
-    from peg_torchrl.evaluation.run import USER_ERRORS, evaluate_config, explicit_keys
-
     hydra_cfg = HydraConfig.get()
-    explicit = explicit_keys(list(hydra_cfg.overrides.task))
-    try:
-        return evaluate_config(cfg, hydra_cfg.runtime.output_dir, explicit=explicit,
-                               base_dir=Path(get_original_cwd()))
-    except USER_ERRORS as exc:  # bad input: one message, no traceback
-        print(f"peg-eval: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+    run_dir = hydra_cfg.runtime.output_dir
+
+    def errors():
+        from peg_torchrl.evaluation.run import USER_ERRORS
+
+        return user_errors(*USER_ERRORS)
+
+    with reported("peg-eval", run_dir, errors):
+        from peg_torchrl.conf_snapshot import check_current
+        from peg_torchrl.evaluation.run import evaluate_config, explicit_keys
+
+        check_current()
+        config_checks.fold_clearance(cfg)
+        explicit = explicit_keys(list(hydra_cfg.overrides.task))
+        return evaluate_config(cfg, run_dir, explicit=explicit, base_dir=Path(get_original_cwd()))
 
 
 def report_main(argv=None) -> int:
@@ -80,6 +245,8 @@ def report_main(argv=None) -> int:
         print(f"peg-report: {exc}", file=sys.stderr)
         return 2
     return 0 if report.finished else 1
+
+
 
 
 DEMO_SOURCES = ("scripted", "teleop")
@@ -109,7 +276,7 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
 
     source = cfg.demos.source
     if source not in DEMO_SOURCES:
-        raise ValueError(f"demos.source={source!r} is invalid: expected one of {DEMO_SOURCES}")
+        raise CommandError(f"demos.source={source!r} is invalid: expected one of {DEMO_SOURCES}")
     path = Path(to_absolute_path(cfg.demos.path))
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -117,7 +284,7 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
     env_kwargs = dict(clearance_um=cfg.env.clearance_um, task=task)
     hardware = "host" in cfg.env  # env=hardware: the robot (or peg-robot-emulator) behind the UDP link
     if hardware and source == "scripted" and cfg.n_episodes > 0:
-        raise ValueError("demos=scripted records the simulated expert: with env=hardware use demos=teleop, "
+        raise CommandError("demos=scripted records the simulated expert: with env=hardware use demos=teleop, "
                          "or record scripted demos with env=sim")
     results = []
     if cfg.n_episodes > 0 and source == "scripted":
@@ -168,18 +335,34 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
     return summary
 
 
+@hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="collect")
+def _collect_app(cfg: DictConfig) -> dict:
+    """``peg-collect``: :func:`collect` into the Hydra run directory."""
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    with reported("peg-collect", run_dir):
+        from peg_torchrl.conf_snapshot import check_current
+
+        check_current()
+        config_checks.fold_clearance(cfg)
+        return collect(cfg, run_dir)
+
+
 @hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="config")
 def _train_app(cfg: DictConfig) -> dict:
     """Train GAIL (default), BC or PPO (``algo=...``); ``resume=RUN_DIR`` continues a run.
     Prints the trained policy's success rate and insertion time on held-out starts."""
     from hydra.utils import get_original_cwd
 
-    from peg_torchrl.trainers import train
-
     hydra_cfg = HydraConfig.get()
-    _share_cores_between_jobs(cfg, hydra_cfg)
-    result = train(cfg, hydra_cfg.runtime.output_dir, user_overrides=list(hydra_cfg.overrides.task),
-                   base_dir=Path(get_original_cwd()))
+    run_dir = hydra_cfg.runtime.output_dir
+    with reported("peg-train", run_dir):
+        from peg_torchrl.conf_snapshot import check_current
+        from peg_torchrl.trainers import train
+
+        check_current()
+        _share_cores_between_jobs(cfg, hydra_cfg)
+        result = train(cfg, run_dir, user_overrides=list(hydra_cfg.overrides.task),
+                       base_dir=Path(get_original_cwd()))
     if cfg.get("objective"):
         from peg_torchrl.evaluation.run import objective_value
 
@@ -193,7 +376,7 @@ def _share_cores_between_jobs(cfg: DictConfig, hydra_cfg) -> None:
     oversubscribe the machine. An explicit ``env.workers`` is kept."""
     from omegaconf import open_dict
 
-    from peg_torchrl.conf_schema import available_cores
+    from peg_torchrl.cores import available_cores
 
     launcher = hydra_cfg.get("launcher") or {}
     target = str(launcher.get("_target_", ""))
@@ -206,6 +389,6 @@ def _share_cores_between_jobs(cfg: DictConfig, hydra_cfg) -> None:
         cfg.env.workers = max(1, cores // max(1, jobs))
 
 
-eval_main = _with_renames("peg-eval", _eval_app)
-collect_main = _with_renames("peg-collect", _collect_app)
-train_main = _with_renames("peg-train", _train_app)
+eval_main = _hydra_command("peg-eval", "eval", config_checks.check_eval, _eval_app)
+collect_main = _hydra_command("peg-collect", "collect", config_checks.check_collect, _collect_app)
+train_main = _hydra_command("peg-train", "config", config_checks.check_train, _train_app)

@@ -1,5 +1,6 @@
 """The Hydra ConfigStore: every schema registered under the name the YAML files in
-``conf/`` extend (``defaults: [<name>_schema]``). The schemas themselves sit beside the
+``conf/`` extend (``defaults: [/_schemas/<group>/<choice>@_here_]``; a primary config,
+``defaults: [<name>_schema]``). The schemas themselves sit beside the
 classes they build (or are generated from their signatures): envs, modules, objectives,
 collection, evaluation and trainers each own theirs."""
 
@@ -9,13 +10,14 @@ from hydra.core.config_store import ConfigStore
 
 from peg_torchrl import objectives
 from peg_torchrl.collection import configs as collection
+from peg_torchrl.cores import available_cores
 from peg_torchrl.envs.hardware import HardwareEnvConfig
 from peg_torchrl.envs.torchrl_env import SimEnvConfig
 from peg_torchrl.evaluation.configs import EvalConfig
 from peg_torchrl.modules.configs import ConvModelConfig, DiscriminatorConfig, MLPModelConfig
 from peg_torchrl.trainers.configs import ALGO_SCHEMAS, LOGGER_SCHEMAS, TrainConfig
 
-#: (group, choice) -> schema: ``conf/<group>/<choice>.yaml`` extends ``<choice>_schema``
+#: (group, choice) -> schema: ``conf/<group>/<choice>.yaml`` extends ``_schemas/<group>/<choice>``
 #: (no group: a primary config, ``conf/<name>.yaml``).
 SCHEMAS = {
     (None, "eval"): EvalConfig,
@@ -42,19 +44,18 @@ SCHEMAS = {
 }
 
 
-def available_cores() -> int:
-    """The ``${available_cores:}`` resolver: CPU cores this process may run on."""
-    from peg_torchrl.envs.simulations import available_cores as cores
-
-    return cores()
 
 
 def register() -> None:
-    """Store every schema of :data:`SCHEMAS` in Hydra's ConfigStore as ``<choice>_schema``,
+    """Store every schema of :data:`SCHEMAS` in Hydra's ConfigStore (``_schemas/<group>/<choice>``,
+    kept out of the group's own choices; a primary config's as ``<name>_schema``),
     and register the ``${available_cores:}`` resolver (the local launcher's job count)."""
     from omegaconf import OmegaConf
 
     OmegaConf.register_new_resolver("available_cores", available_cores, replace=True)
     cs = ConfigStore.instance()
     for (group, name), node in SCHEMAS.items():
-        cs.store(group=group, name=f"{name}_schema", node=node)
+        if group is None:  # a primary config's schema: <name>_schema
+            cs.store(name=f"{name}_schema", node=node)
+        else:  # a group choice's: _schemas/<group>/<choice>, out of the choices
+            cs.store(group=f"_schemas/{group}", name=name, node=node)

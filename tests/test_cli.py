@@ -59,7 +59,9 @@ def test_peg_eval_runs_and_writes_json(tmp_path):
     assert "success 100.0% (2/2" in out.stdout
     data = json.loads((tmp_path / "eval.json").read_text())
     assert data["n_episodes"] == 2 and data["success_rate"] == 1.0
-    assert len(data["episodes"]) == 2 and data["config"]["env"]["clearance_um"] == 50.0
+    env = data["config"]["env"]  # env.clearance_um is written into the task: one place
+    assert len(data["episodes"]) == 2 and env["task"]["geometry"]["clearance_um"] == 50.0
+    assert env["clearance_um"] is None
 
 
 def test_peg_eval_rejects_unknown_policy(tmp_path):

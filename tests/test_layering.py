@@ -23,8 +23,9 @@ PACKAGE = "peg_torchrl"
 #: Top-level subpackages / modules of ``peg_torchrl`` by layer, lowest first.
 LAYERS: list[tuple[str, ...]] = [
     # the robot link, and stdlib-only helpers every layer uses (config bounds, schemas)
-    ("robot", "bounds", "schema"),
+    ("robot", "bounds", "schema", "cores", "headless"),
     ("envs", "emulator"),       # envs/hardware counts as envs
+    ("config_checks",),         # a composed config's checks before torch is imported
     ("modules",),
     ("objectives",),
     ("data",),                  # dataset store, loading, Minari, plots
@@ -32,7 +33,7 @@ LAYERS: list[tuple[str, ...]] = [
     ("artifacts",),             # checkpoint and exported-policy formats, loading a policy
     ("evaluation",),
     ("trainers",),
-    ("cli", "conf_schema", "conf", "__init__"),  # the root package's own __init__.py too
+    ("cli", "conf_schema", "conf_snapshot", "conf", "__init__"),  # the root package's own __init__.py too
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
 #: importer -> subpackages it must not import even though they are lower.
@@ -145,9 +146,9 @@ def test_the_check_sees_lazy_relative_and_root_imports(tmp_path):
     problems = layering_violations(root)
     text = "\n".join(problems)
     assert len(problems) == 6, text
-    assert "data/store.py:4: data (layer 4) imports peg_torchrl.trainers.run (trainers, layer 8)" in text
-    assert "data/load.py:1: data (layer 4) imports peg_torchrl.trainers (trainers" in text
+    assert "data/store.py:4: data (layer 5) imports peg_torchrl.trainers.run (trainers, layer 9)" in text
+    assert "data/load.py:1: data (layer 5) imports peg_torchrl.trainers (trainers" in text
     assert "modules/net.py:1: modules imports peg_torchrl.envs.config: modules must not import envs" in text
-    assert "envs/x.py:1: envs (layer 1) imports peg_torchrl.data (data, layer 4)" in text
+    assert "envs/x.py:1: envs (layer 1) imports peg_torchrl.data (data, layer 5)" in text
     assert "envs/x.py:1: imports peg_torchrl.nowhere, whose 'nowhere' is in no layer" in text
     assert "extra.py: 'extra' is in no layer" in text

@@ -2,7 +2,7 @@
 # episode and early stopping (best validation weights kept).
 #   algo=bc algo.epochs=100 algo.patience=5 algo.loss.label_smoothing=0.1
 defaults:
-  - bc_schema
+  - /_schemas/algo/bc@_here_
 
 epochs: 200
 batch_size: 256

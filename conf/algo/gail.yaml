@@ -8,7 +8,7 @@
 #   algo.loss.gradient_penalty=10 algo.loss.absorbing=true algo.bc_warm_start_epochs=20
 #   algo.episodes_per_iter=4 algo.parallel=true algo.policy_buffer=5000 algo.anneal_lr=false
 defaults:
-  - gail_schema
+  - /_schemas/algo/gail@_here_
 
 episodes: 20
 discriminator_iters: 100

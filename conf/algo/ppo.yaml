@@ -2,7 +2,7 @@
 # needed >= 100 episodes at 10 µm.
 #   algo=ppo algo.episodes=200 algo.loss.entropy_coeff=0.02
 defaults:
-  - ppo_schema
+  - /_schemas/algo/ppo@_here_
 
 episodes: 100
 ppo_epochs: 10

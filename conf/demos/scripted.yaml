@@ -2,7 +2,7 @@
 # per step (action noise, so that demonstrations differ); only successful episodes are
 # kept unless only_success=false. Attempt a seeds the task and the expert with seed + a.
 defaults:
-  - scripted_schema
+  - /_schemas/demos/scripted@_here_
 
 path: data/demos/scripted
 expert:

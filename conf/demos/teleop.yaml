@@ -3,7 +3,7 @@
 # command lateral force, roll/pitch the tilt torque. Each step's raw command is stored
 # beside its label; labeller thresholds decide push (downward force) and wiggle.
 defaults:
-  - teleop_schema
+  - /_schemas/demos/teleop@_here_
 
 path: data/demos/teleop
 save_failures: false

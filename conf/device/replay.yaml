@@ -1,6 +1,6 @@
 # Replays the commands of a recorded episode (device.path=DATASET device.episode=K);
 # drives the teleop loop without a person, e.g. with demos.viewer=false.
 defaults:
-  - replay_schema
+  - /_schemas/device/replay@_here_
 
 episode: 0

@@ -3,4 +3,4 @@
 #   disc = hydra.utils.instantiate(cfg.discriminator)(env.observation_spec, env.action_spec)
 # e.g. discriminator.spectral_norm=true; the DAC absorbing input follows algo.loss.absorbing.
 defaults:
-  - mlp_schema
+  - /_schemas/discriminator/mlp@_here_

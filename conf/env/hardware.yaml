@@ -7,6 +7,6 @@
 # env.link.* (realtime, watchdog_periods, timeouts) and env.safety.* (force/torque limits,
 # rate limits, workspace box, measured-force stop).
 defaults:
-  - hardware_schema
+  - /_schemas/env/hardware@_here_
 
 host: 127.0.0.1       # peg-robot-emulator on this machine; on the robot: the controller's IP

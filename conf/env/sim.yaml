@@ -2,4 +2,4 @@
 # overridden, e.g. env.clearance_um=25 env.task.contact.friction=0.1
 # env.task.start.tilt_range_deg=1.0 env.num_envs=8
 defaults:
-  - sim_schema
+  - /_schemas/env/sim@_here_

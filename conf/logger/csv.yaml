@@ -1,3 +1,3 @@
 # torchrl CSVLogger: one CSV per scalar under <run>/logs/<algo>/scalars/.
 defaults:
-  - csv_schema
+  - /_schemas/logger/csv@_here_

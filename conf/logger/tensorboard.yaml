@@ -1,3 +1,3 @@
 # torchrl TensorboardLogger under <run>/logs (pip install tensorboard).
 defaults:
-  - tensorboard_schema
+  - /_schemas/logger/tensorboard@_here_

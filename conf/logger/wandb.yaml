@@ -1,6 +1,6 @@
 # torchrl WandbLogger (pip install wandb); offline by default: logger.offline=false to sync.
 defaults:
-  - wandb_schema
+  - /_schemas/logger/wandb@_here_
 
 project: peg-torchrl
 offline: true

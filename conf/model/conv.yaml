@@ -5,4 +5,4 @@
 #   critic = hydra.utils.instantiate(cfg.model.value)(env.observation_spec, env.action_spec)
 # e.g. model.policy.channels=[64] model.policy.kernel_size=3 model.policy.activation=relu
 defaults:
-  - conv_schema
+  - /_schemas/model/conv@_here_

@@ -2,4 +2,4 @@
 # (peg_torchrl.modules.MLPWindowPolicy), and a PPO critic; used as conf/model/conv.yaml.
 #   e.g. model=mlp model.policy.hidden=[128,128]
 defaults:
-  - mlp_schema
+  - /_schemas/model/mlp@_here_

@@ -69,6 +69,8 @@ def build_actor(builder: str, kwargs: dict, input_shapes: dict, n_actions: int,
 
 def _env_settings(config_env: dict, control_timestep_s: Optional[float] = None) -> dict:
     out = {k: config_env.get(k) for k in ("clearance_um", *POLICY_ENV_KEYS)}
+    if out["clearance_um"] is None:  # the one place since env.clearance_um folds into the task
+        out["clearance_um"] = ((config_env.get("task") or {}).get("geometry") or {}).get("clearance_um")
     if control_timestep_s is not None:
         out["control_timestep_s"] = control_timestep_s
     return out

@@ -12,6 +12,10 @@ from __future__ import annotations
 
 import importlib
 
+from peg_torchrl.headless import choose_offscreen_backend
+
+choose_offscreen_backend()  # before dm_control is imported: no GLFW probing without a display
+
 _EXPORTS = {
     "PegAction": "actions",
     "WrenchMapping": "actions",

@@ -59,7 +59,17 @@ def build_task_env(make_raw: Callable[[TaskConfig, str], EnvBase], config_cls: t
     return with_transforms(make_raw(config, device), config, window, eps, history, obs_keys, transforms)
 
 
+#: Bounds of the arguments every env factory takes (checked at composition).
+ENV_BOUNDS = {
+    "clearance_um": dict(gt=0, optional=True, unit="µm", note="None: the task's"),
+    "window": dict(ge=2, integer=True, unit="steps", note="the std over 1 step is 0"),
+    "eps": dict(gt=0),
+    "history": dict(ge=1, integer=True, unit="actions"),
+    "num_envs": dict(ge=1, integer=True, optional=True, unit="simulations", note="None: unbatched"),
+}
+
 #: The task and input arguments every env factory takes (:func:`build_task_env`'s).
 TaskEnvConfig = signature_config(
     build_task_env, name="TaskEnvConfig",
-    fields=("clearance_um", "task", "window", "eps", "history", "obs_keys"), types={"task": TaskConfig})
+    fields=("clearance_um", "task", "window", "eps", "history", "obs_keys"), types={"task": TaskConfig},
+    bounds={k: v for k, v in ENV_BOUNDS.items() if k != "num_envs"})

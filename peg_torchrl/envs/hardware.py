@@ -32,7 +32,7 @@ from peg_torchrl.bounds import from_mapping
 from peg_torchrl.envs.actions import N_ACTIONS, WrenchMapping
 from peg_torchrl.envs.config import TaskConfig
 from peg_torchrl.envs.contract import EpisodeRules, depth_mm, raw_observation, seeded_rng, wrench_bounds
-from peg_torchrl.envs.factory import TaskEnvConfig, build_task_env
+from peg_torchrl.envs.factory import ENV_BOUNDS, TaskEnvConfig, build_task_env
 from peg_torchrl.envs.specs import make_specs
 from peg_torchrl.robot.config import LinkConfig, SafetyConfig
 from peg_torchrl.robot.link import ControllerLink, ControllerRefused, LinkLost
@@ -256,4 +256,5 @@ def make_hardware_env(
 HardwareEnvConfig = signature_config(
     make_hardware_env, name="HardwareEnvConfig", path="peg_torchrl.envs.hardware.make_hardware_env",
     fields=("host", "port", "link", "safety", "num_envs"), types={"link": LinkConfig, "safety": SafetyConfig},
-    bases=(TaskEnvConfig,))
+    bases=(TaskEnvConfig,),
+    bounds={"num_envs": dict(ENV_BOUNDS["num_envs"], le=1, note="None or 1: one robot")})

@@ -16,7 +16,6 @@ episode ends as a physics failure, and the others' steps are kept.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from typing import Optional, Union
 
@@ -24,6 +23,7 @@ import mujoco
 import numpy as np
 from mujoco import batch as mj_batch
 
+from peg_torchrl.cores import Workers, available_cores, resolve_workers  # noqa: F401 (re-exported)
 from peg_torchrl.envs.actions import WrenchMapping
 from peg_torchrl.envs.config import SimTaskConfig
 from peg_torchrl.envs.contract import RAW_OBS_SHAPES, EpisodeRules, depth_mm, simulation_rngs
@@ -37,8 +37,6 @@ from peg_torchrl.envs.physics import (
     state_failed,
 )
 
-Workers = Union[int, str]
-
 #: Column slices of the raw observation in :attr:`PegInHoleSimulations.observation`.
 OBS_COLUMNS: dict[str, slice] = {}
 _start = 0
@@ -47,27 +45,6 @@ for _key, _shape in RAW_OBS_SHAPES.items():
     _start += int(np.prod(_shape))
 OBS_SIZE = _start
 del _start, _key, _shape
-
-
-def available_cores() -> int:
-    """CPU cores this process may run on (its affinity mask, else the machine's count)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
-
-
-def resolve_workers(workers: Workers, n: int, name: str = "workers",
-                    error: type[Exception] = ValueError) -> int:
-    """Worker threads for ``n`` simulations: ``"auto"`` is the cores available to the
-    process, at most ``n``; an int must lie in ``1..n``. A bad value raises ``error``
-    naming ``name`` (``env.workers`` when a config is checked)."""
-    if workers == "auto":
-        return max(1, min(available_cores(), n))
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or not 1 <= workers <= n:
-        raise error(f"{name}={workers!r} is invalid: expected 'auto' or an int in 1..{n} "
-                    f"(at most one thread per simulation; the largest batch here has {n})")
-    return int(workers)
 
 
 def _columns(field: np.ndarray, index) -> np.ndarray:

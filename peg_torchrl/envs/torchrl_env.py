@@ -22,7 +22,7 @@ from torchrl.envs import EnvBase
 from peg_torchrl.envs.actions import N_ACTIONS
 from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
 from peg_torchrl.envs.contract import RAW_OBS_SHAPES, seeded_rng, simulation_rngs
-from peg_torchrl.envs.factory import build_task_env
+from peg_torchrl.envs.factory import ENV_BOUNDS, build_task_env
 from peg_torchrl.envs.simulations import OBS_COLUMNS, PegInHoleSimulations, Workers
 from peg_torchrl.envs.specs import make_specs
 from peg_torchrl.envs.transforms import DEFAULT_EPS, DEFAULT_HISTORY, DEFAULT_WINDOW
@@ -200,4 +200,4 @@ def make_env(
 SimEnvConfig = signature_config(
     make_env, name="SimEnvConfig", path="peg_torchrl.envs.make_env",
     fields=("clearance_um", "task", "num_envs", "workers", "window", "eps", "history", "obs_keys"),
-    types={"task": SimTaskConfig})  # workers: checked by resolve_workers against the run's batches
+    types={"task": SimTaskConfig}, bounds=ENV_BOUNDS)  # workers: resolve_workers, against the run's batches

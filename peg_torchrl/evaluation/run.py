@@ -14,6 +14,7 @@ from typing import Any, Optional
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from peg_torchrl.config_checks import ConfigError, check_eval
 from peg_torchrl.evaluation.metrics import evaluate_policy
 from peg_torchrl.evaluation.policies import (
     POLICY_ENV_KEYS,
@@ -26,7 +27,7 @@ from peg_torchrl.evaluation.policies import (
 POLICIES = ("scripted", "push", "random", "checkpoint")
 
 
-class EvalConfigError(ValueError):
+class EvalConfigError(ConfigError):
     """An eval config value that cannot be evaluated with."""
 
 
@@ -67,10 +68,7 @@ def _validate(cfg: DictConfig) -> str:
         raise EvalConfigError("compare_untrained=true needs checkpoint=PATH (the trained policy)")
     if cfg.video and cfg.video_opts.episodes < 1:
         raise EvalConfigError(f"video_opts.episodes={cfg.video_opts.episodes} is invalid: expected >= 1")
-    if "workers" in cfg.env:  # the simulated env: at most one thread per simulation
-        from peg_torchrl.envs.simulations import resolve_workers
-
-        resolve_workers(cfg.env.workers, cfg.env.get("num_envs") or 1, "env.workers", EvalConfigError)
+    check_eval(cfg, EvalConfigError)  # unknown keys, bounds, the task's rules, env.workers
     return policy
 
 

@@ -14,42 +14,24 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase, ExplorationType, ParallelEnv, set_exploration_type
 
-from peg_torchrl.bounds import require, validate_mapping
-from peg_torchrl.collection.configs import ScriptedDemosConfig
-from peg_torchrl.envs.simulations import resolve_workers
+from peg_torchrl.bounds import require
+from peg_torchrl.config_checks import ConfigError, check_train
 from peg_torchrl.envs.specs import unbatched_specs
 from peg_torchrl.evaluation import EpisodeResult, Summary
 from peg_torchrl.evaluation.metrics import evaluate_policy
-from peg_torchrl.trainers.configs import ALGO_SCHEMAS, ALGOS, LOGGER_SCHEMAS, LOGGERS, TrainConfig
-
-
-class ConfigError(ValueError):
-    """A config value that cannot be trained with (raised before any training)."""
+from peg_torchrl.trainers.configs import ALGO_SCHEMAS, ALGOS, LOGGER_SCHEMAS, LOGGERS
 
 
 def validate_config(cfg: DictConfig) -> None:
-    """Check the values a schema's types cannot (ranges, names: the bounds declared on the
-    fields of :mod:`peg_torchrl.trainers.configs` and of the losses' schemas); raise one
-    :class:`ConfigError` naming the setting. Called before anything is built or trained."""
+    """Check the values a schema's types cannot: unknown keys, the bounds declared on every
+    field (:mod:`peg_torchrl.trainers.configs`, the losses' and the env's schemas), the
+    task's cross-field rules and ``env.workers``; raise one :class:`ConfigError` naming the
+    setting. Called before anything is built or trained (``peg-train`` also calls it
+    before importing torch: :func:`peg_torchrl.config_checks.check_train`)."""
     require(cfg.algo.name in ALGO_SCHEMAS, "algo.name", cfg.algo.name, f"one of {ALGOS}", ConfigError)
-    validate_mapping(cfg, TrainConfig, "", ConfigError)
-    validate_mapping(cfg.algo, ALGO_SCHEMAS[cfg.algo.name], "algo", ConfigError)
     logger = LOGGER_SCHEMAS.get(cfg.logger.backend)
     require(logger is not None, "logger.backend", cfg.logger.backend, f"one of {LOGGERS}", ConfigError)
-    validate_mapping(cfg.logger, logger, "logger", ConfigError)
-    if cfg.demos.source == "scripted":
-        validate_mapping(cfg.demos, ScriptedDemosConfig, "demos", ConfigError)
-    if "workers" in cfg.env:
-        resolve_workers(cfg.env.workers, largest_batch(cfg), "env.workers", ConfigError)
-
-
-def largest_batch(cfg: DictConfig) -> int:
-    """The most simulations one env of this run steps together: the held-out evaluation's
-    ``min(eval.batch, eval.episodes)`` or the training env's ``algo.episodes_per_iter``."""
-    n = min(cfg.eval.batch, cfg.eval.episodes)
-    if cfg.algo.name != "bc" and not cfg.algo.get("parallel", False):
-        n = max(n, cfg.algo.episodes_per_iter)
-    return max(1, n)
+    check_train(cfg, ConfigError)
 
 
 # --- seeds and RNG states ------------------------------------------------------------------

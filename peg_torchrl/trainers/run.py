@@ -238,7 +238,8 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
         line += f"; {cfg.eval.episodes} held-out episodes: {summary.line()}"
     obs_spec, action_spec = unbatched_specs(eval_env)
     builder, kwargs = policy_kwargs(cfg)
-    env_info = {k: config["env"].get(k) for k in ("clearance_um", "window", "eps", "history", "obs_keys")}
+    env_info = {"clearance_um": task_config(eval_env).geometry.clearance_um,
+                **{k: config["env"].get(k) for k in ("window", "eps", "history", "obs_keys")}}
     env_info["control_timestep_s"] = dt
     export_policy(run_dir / "policy.pt", nets["actor"], builder, kwargs, obs_spec, action_spec.shape[-1],
                   env=env_info, metrics=result.get("eval", {}))
