@@ -19,6 +19,7 @@ import shutil
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Optional
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -156,15 +157,39 @@ def preflight(prog: str, config_name: str, check: Callable, argv: list[str]) -> 
         GlobalHydra.instance().clear()
 
 
-def _hydra_command(prog: str, config_name: str, check: Callable, app: Callable) -> Callable[[], None]:
-    """The console entry point of a Hydra ``app``: an offscreen renderer when headless, moved keys, the
-    preflight composition and checks, then Hydra."""
+def resume_in_place(prog: str, argv: list[str]) -> list[str]:
+    """``peg-train resume=RUN``: Hydra's run dir becomes the run's own (and no ``.hydra/`` is
+    written into it), so that continuing a run creates no new, empty ``outputs/train/<date>/``.
+    A path that does not exist is one line and status 2."""
+    from hydra._internal.utils import get_args_parser
+
+    args = get_args_parser().parse_args(argv)
+    resume = [o.split("=", 1)[1] for o in args.overrides if o.split("=", 1)[0].lstrip("+") == "resume"]
+    if (args.multirun or not resume or resume[-1] in ("", "null", "None")
+            or any(o.startswith("hydra.run.dir=") for o in args.overrides)):
+        return argv
+    path = Path(resume[-1]).expanduser()
+    if not path.exists():
+        fail(prog, f"resume={resume[-1]!r} is invalid: no such run dir or checkpoint file")
+    path = path.resolve()
+    run_dir = path if path.is_dir() else path.parent
+    if run_dir.name == "checkpoints":  # a checkpoint file: <run>/checkpoints/ckpt_*.pt
+        run_dir = run_dir.parent
+    return [*argv, f"hydra.run.dir={run_dir}", "hydra.output_subdir=null"]
+
+
+def _hydra_command(prog: str, config_name: str, check: Callable, app: Callable,
+                   rewrite: Optional[Callable[[str, list[str]], list[str]]] = None) -> Callable[[], None]:
+    """The console entry point of a Hydra ``app``: an offscreen renderer when headless, moved
+    keys, the preflight composition and checks, ``rewrite`` of the command line, then Hydra."""
 
     def main() -> None:
         choose_offscreen_backend()
         argv = sys.argv[1:]
         check_renamed(prog, argv)
         preflight(prog, config_name, check, argv)
+        if rewrite is not None:
+            sys.argv[1:] = rewrite(prog, argv)
         app()
 
     main.__doc__ = app.__doc__
@@ -391,4 +416,4 @@ def _share_cores_between_jobs(cfg: DictConfig, hydra_cfg) -> None:
 
 eval_main = _hydra_command("peg-eval", "eval", config_checks.check_eval, _eval_app)
 collect_main = _hydra_command("peg-collect", "collect", config_checks.check_collect, _collect_app)
-train_main = _hydra_command("peg-train", "config", config_checks.check_train, _train_app)
+train_main = _hydra_command("peg-train", "config", config_checks.check_train, _train_app, resume_in_place)

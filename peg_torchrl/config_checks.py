@@ -134,5 +134,13 @@ def check_eval(cfg: DictConfig, error: type[Exception] = ConfigError) -> None:
 
 
 def check_collect(cfg: DictConfig, error: type[Exception] = ConfigError) -> None:
-    """What ``peg-collect`` checks before importing anything heavy."""
+    """What ``peg-collect`` checks before importing anything heavy (and that teleoperation
+    in MuJoCo's viewer has a display to open it on)."""
+    from peg_torchrl.headless import NO_DISPLAY, has_display
+
     _check_common(cfg, (cfg.env.get("num_envs") or 1) if cfg.get("env") is not None else 1, error)
+    demos = cfg.get("demos")
+    if (demos is not None and demos.get("source") == "teleop" and demos.get("viewer") and cfg.n_episodes > 0
+            and not has_display()):
+        raise error(f"demos=teleop with demos.viewer=true: {NO_DISPLAY} (demos.viewer=false with "
+                    "device=spacemouse or device=replay)")

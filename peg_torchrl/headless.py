@@ -11,11 +11,20 @@ from __future__ import annotations
 import ctypes.util
 import os
 
+#: What a window (MuJoCo's viewer) needs on a machine without a display.
+NO_DISPLAY = ("MuJoCo's viewer needs a display and DISPLAY is not set: run on a desktop, under "
+              "xvfb-run, or without the viewer")
+
+
+def has_display() -> bool:
+    """Whether a window can open: ``DISPLAY`` (X11, Xvfb) or ``WAYLAND_DISPLAY`` is set."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
 
 def choose_offscreen_backend() -> None:
     """Set ``MUJOCO_GL`` (and ``PYOPENGL_PLATFORM``) to ``egl``, else ``osmesa``, else
     ``disable``, when neither it nor a display (``DISPLAY``/``WAYLAND_DISPLAY``) is set."""
-    if "MUJOCO_GL" in os.environ or os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+    if "MUJOCO_GL" in os.environ or has_display():
         return
     for backend, library in (("egl", "EGL"), ("osmesa", "OSMesa")):
         if ctypes.util.find_library(library):

@@ -64,10 +64,11 @@ def check(name: str, value) -> None:
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
-    """experiment=smoke, 2 GAIL episodes, 4 held-out starts, from freshly recorded demos."""
+    """experiment=smoke, 2 GAIL episodes from a random policy (no BC warm start: the run the
+    fingerprints were recorded with), 4 held-out starts, from freshly recorded demos."""
     root = tmp_path_factory.mktemp("regression")
     overrides = ["experiment=smoke", f"demos.path={root / 'demos'}", "algo.episodes=2", "eval.episodes=4",
-                 "progress=false", "plots=false"]
+                 "algo.bc_warm_start_epochs=0", "progress=false", "plots=false"]
     with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
         cfg = compose(config_name="config", overrides=overrides)
     torch.set_num_threads(1)

@@ -132,6 +132,10 @@ class MujocoViewer:
             import mujoco.viewer
         except ImportError as e:  # pragma: no cover - mujoco is a dependency
             raise RuntimeError(f"MuJoCo's viewer is unavailable ({e})") from None
+        from peg_torchrl.headless import NO_DISPLAY, has_display
+
+        if not has_display():  # before GLFW fails (and MuJoCo writes MUJOCO_LOG.TXT)
+            raise RuntimeError(NO_DISPLAY)
         self._mujoco = mujoco
         before = set(threading.enumerate())
         try:

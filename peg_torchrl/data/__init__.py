@@ -10,7 +10,6 @@ teleoperated) and labelling is :mod:`peg_torchrl.collection`.
 from peg_torchrl.data.layout import FIELDS, SCHEMA_VERSION, SOURCES
 from peg_torchrl.data.load import Demos, load_demos, read_demos, transform_settings, window_demos
 from peg_torchrl.data.minari_io import export_minari, import_minari
-from peg_torchrl.data.plot import plot_episode
 from peg_torchrl.data.store import DemoDataError, DemoStore, validate_steps
 
 __all__ = [
@@ -29,3 +28,13 @@ __all__ = [
     "validate_steps",
     "window_demos",
 ]
+
+
+def __getattr__(name: str):
+    """``plot_episode`` on first use: ``python -m peg_torchrl.data.plot`` then runs the module
+    once, as ``__main__`` (no runpy warning), and loading data does not import matplotlib."""
+    if name == "plot_episode":
+        from peg_torchrl.data.plot import plot_episode
+
+        return plot_episode
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,4 +1,4 @@
-"""Plot a recorded episode like the paper's Fig. 6 (needs matplotlib: ``peg-torchrl[plot]``).
+"""Plot a recorded episode like the paper's Fig. 6.
 
 Left column: the commanded wrench u_fx, u_fy, u_fz (N), u_frx, u_fry, u_frz (N·m) and the
 peg height p_z (mm); right column: roll r_x and pitch r_y (deg) and the measured F_x, F_y,
@@ -32,11 +32,9 @@ def plot_episode(source, episode: int = -1, out=None, title: Optional[str] = Non
     """Draw episode ``episode`` (negative: from the end) of a dataset (a path or
     :class:`~peg_torchrl.data.load.Demos`) to the PNG ``out`` (default
     ``<dataset>/episode_<k>.png``). Returns the PNG's path."""
-    try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError:
-        raise RuntimeError("plotting needs matplotlib: pip install 'peg-torchrl[plot]'") from None
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     demos = source if isinstance(source, Demos) else read_demos(source)
     n = demos.n_episodes
     if not -n <= episode < n:

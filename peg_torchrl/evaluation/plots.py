@@ -1,4 +1,4 @@
-"""The paper's figures as PNGs (matplotlib with the Agg backend: ``peg-torchrl[plot]``).
+"""The paper's figures as PNGs (matplotlib with the Agg backend).
 
 - :func:`plot_traces` (Fig. 7): p_z, roll and pitch over time for a few episodes.
 - :func:`plot_training` (Fig. 8): generator reward, discriminator loss and the 5-episode
@@ -31,20 +31,10 @@ class PlotDataError(ValueError):
     """The data a figure needs is missing (names the file or key)."""
 
 
-def have_matplotlib() -> bool:
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _figure(figsize):
-    try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-    except ImportError:
-        raise RuntimeError("plotting needs matplotlib: pip install 'peg-torchrl[plot]'") from None
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=figsize, constrained_layout=True)
     FigureCanvasAgg(fig)
     return fig

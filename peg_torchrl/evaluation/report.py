@@ -328,11 +328,9 @@ def markdown(cells: list[dict], runs: list[RunRecord], sweep_dir: str, common: O
 
 def plot_curves(runs: list[RunRecord], out, curve: str) -> Optional[Path]:
     """One learning curve per cell: ``curve`` per training episode, the mean over the
-    finished seeds with a shaded 95 % interval. ``None`` without data or matplotlib."""
-    from peg_torchrl.evaluation.plots import _figure, _save, have_matplotlib
+    finished seeds with a shaded 95 % interval. ``None`` without data."""
+    from peg_torchrl.evaluation.plots import _figure, _save
 
-    if not have_matplotlib():
-        return None
     cells: dict[str, list[RunRecord]] = {}
     for r in runs:
         if r.status == "finished" and r.curve:

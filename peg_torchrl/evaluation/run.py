@@ -109,17 +109,20 @@ def evaluate_config(cfg: DictConfig, run_dir, explicit: Optional[set] = None,
 
         policy = make_policy(policy_name, env, cfg.expert, cfg.seed)
         label = policy_name
-    from tqdm import tqdm
+    from peg_torchrl.progress import Progress
 
-    bar = tqdm(total=cfg.n_episodes, desc=f"peg-eval {policy_name}", disable=not cfg.progress or None)
+    def progress_of(bar):
+        done = []
 
-    def progress(result):
-        bar.update(1)
-        bar.set_postfix(success=result.success, time_s=f"{result.duration_s:.2f}")
+        def progress(result):
+            done.append(result.success)
+            bar.update(1, success=sum(done) / len(done), insertion_time_s=result.duration_s)
+
+        return progress
 
     traces = max(cfg.traces, 1) if cfg.compare_untrained else cfg.traces  # Fig. 9 needs one
-    summary, episodes = evaluate_policy(env, policy, cfg.n_episodes, cfg.seed, traces, progress)
-    bar.close()
+    with Progress(cfg.n_episodes, f"peg-eval {policy_name}", "episode", enabled=cfg.progress) as bar:
+        summary, episodes = evaluate_policy(env, policy, cfg.n_episodes, cfg.seed, traces, progress_of(bar))
     out: dict[str, Any] = {"config": OmegaConf.to_container(cfg, resolve=True), "policy": policy_name,
                            "policy_source": loaded.source if loaded else None,
                            "env": OmegaConf.to_container(env_cfg, resolve=True), **summary.to_dict()}
@@ -128,8 +131,9 @@ def evaluate_config(cfg: DictConfig, run_dir, explicit: Optional[set] = None,
     untrained_eps = None
     if cfg.compare_untrained:
         untrained = loaded.untrained(cfg.seed, cfg.deterministic)
-        u_summary, untrained_eps = evaluate_policy(env, untrained, cfg.n_episodes, cfg.seed,
-                                                   max(cfg.traces, 1))
+        with Progress(cfg.n_episodes, "peg-eval untrained", "episode", enabled=cfg.progress) as bar:
+            u_summary, untrained_eps = evaluate_policy(env, untrained, cfg.n_episodes, cfg.seed,
+                                                       max(cfg.traces, 1), progress_of(bar))
         out["untrained"] = u_summary.to_dict()
         markdown += "\n" + u_summary.markdown(f"untrained (same architecture), {cfg.n_episodes} episodes")
         lines.append(f"untrained policy, {cfg.n_episodes} episodes: {u_summary.line()}")
@@ -170,9 +174,6 @@ def _figures(run_dir: Path, episodes, untrained_eps, label: str, dt: float, line
     comes from a run dir with training metrics)."""
     from peg_torchrl.evaluation import plots
 
-    if not plots.have_matplotlib():
-        lines.append("figures skipped: matplotlib is missing (pip install 'peg-torchrl[plot]')")
-        return {}
     figures = {}
     traced = [e for e in episodes if e.trace is not None]
     if traced:

@@ -96,7 +96,9 @@ def check_float_input(name: str, x: torch.Tensor, tail: Sequence[int]) -> None:
         raise TypeError(f"{name!r} has dtype {x.dtype}: expected a floating tensor {_shape(tail)}")
     # One reduction and one host read on the hot path (a sum is finite iff every term is,
     # barring float overflow, which the exact check below then rules in or out).
-    if can_inspect_values(x) and not math.isfinite(float(x.sum())) and not bool(torch.isfinite(x).all()):
+    # (detached: reading the sum of a tensor that requires grad is no part of its graph)
+    total = float(x.detach().sum()) if can_inspect_values(x) else 0.0
+    if not math.isfinite(total) and not bool(torch.isfinite(x).all()):
         raise ValueError(f"{name!r} holds NaN or inf values: expected finite floats {_shape(tail)}")
 
 

@@ -7,7 +7,6 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Optional
 
 from omegaconf import DictConfig
 
@@ -59,17 +58,15 @@ def moving_average(values: list[float], n: int = 5) -> list[float]:
             for i in range(len(values))]
 
 
-def plot_learning_curves(history: list[dict], out, title: str = "") -> Optional[Path]:
+def plot_learning_curves(history: list[dict], out, title: str = "") -> Path:
     """Insertion time per training episode with its 5-episode moving average (the paper's
     plot), generator (discriminator) reward, discriminator loss and evaluation success, as
-    a PNG. Returns ``None`` when matplotlib is missing."""
-    try:
-        import matplotlib
+    a PNG."""
+    import matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     episodes = [e for row in history for e in row.get("episodes", [])]
     panels = [("insertion time (s)", None), ("generator reward (sum per episode)", "generator_reward"),
               ("discriminator loss", "loss_discriminator"), ("eval success rate", "eval_success_rate"),

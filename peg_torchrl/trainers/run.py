@@ -16,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from peg_torchrl import simulator_versions
 from peg_torchrl.artifacts.checkpoint import (
+    VOLATILE_KEYS,
     CheckpointError,
     checkpoint_dir,
     find_checkpoint,
@@ -43,6 +44,10 @@ from peg_torchrl.trainers.logging import (
     trim_csv_scalars,
     write_history,
 )
+
+#: Training episodes PPO on the task reward needs before it inserts (Inoue et al.: >= 100 at
+#: 10 µm; here 92 % after 20 at 6 µm with 5 seeds, docs/results.md): a shorter run says so.
+PPO_EPISODES_TO_LEARN = 20
 
 
 def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
@@ -116,20 +121,34 @@ def task_differences(recorded: Optional[dict], current: dict, prefix: str = "") 
     return nested_differences(recorded, current, prefix, rel_tol=1e-12)
 
 
+#: Overrides a resumed run may carry that are not part of what it trains with.
+RESUME_FREE_KEYS = ("resume", "hydra.", "progress", "plots")
+
+
 def _resolve_resume(cfg: DictConfig, user_overrides: Optional[list[str]]):
-    """``(config to run, checkpoint payload)`` for ``cfg.resume``: the checkpoint's own
-    config when no other override was given, else the composed config (which must match)."""
+    """``(config to run, checkpoint payload)`` for ``cfg.resume``: the run's own config.
+
+    The command line's other overrides are laid over the run's config, not over the
+    defaults: each must agree with what the run was made with, and one that does not is
+    refused naming that key alone (a resumed run keeps its config). A group choice that is
+    no config key (``experiment=...``) is checked against the whole composed config.
+    ``user_overrides=None`` (a caller with a composed config): all of it must agree."""
     if not cfg.resume:
         return cfg, None
-    other = [o for o in (user_overrides or []) if not o.split("=", 1)[0].lstrip("+~").startswith(
-        ("resume", "hydra.", "progress", "plots"))]
-    path = find_checkpoint(cfg.resume)
-    if other or user_overrides is None:
-        composed = OmegaConf.to_container(cfg, resolve=True)
-        payload = load_checkpoint(path, composed)
-        return cfg, payload
-    payload = load_checkpoint(path)
+    payload = load_checkpoint(find_checkpoint(cfg.resume))
     stored = OmegaConf.create(payload["config"])
+    composed = OmegaConf.to_container(cfg, resolve=True)
+    differ = nested_differences(payload["config"], composed, arrow=" vs ",
+                                only_in=("the run", "this command line"), skip=VOLATILE_KEYS)
+    if user_overrides is not None:
+        keys = [o.split("=", 1)[0].lstrip("+~") for o in user_overrides]
+        keys = [k for k in keys if not k.startswith(RESUME_FREE_KEYS)]
+        missing = object()
+        if all(OmegaConf.select(stored, k, default=missing) is not missing for k in keys):
+            differ = [d for d in differ if d.startswith(tuple(f"{k}{end}" for k in keys for end in ".: "))]
+    if differ:
+        raise CheckpointError(f"resume={cfg.resume}: {'; '.join(differ[:10])} (the run vs this command "
+                              "line): a resumed run keeps its own config; start a new run to change it")
     stored.resume, stored.progress, stored.plots = cfg.resume, cfg.progress, cfg.plots
     return stored, payload
 
@@ -173,6 +192,8 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
         set_rng_state(payload["state"]["rng"])
         history = payload["state"]["history"]
         start = payload["iteration"]
+        if start >= algo.n_iterations or getattr(algo, "done", False):
+            return _finished(run_dir, payload, algo)
         print(f"resuming {run_dir} from {payload['path']} (iteration {start} of {algo.n_iterations})")
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     log_dir = run_dir / "logs"
@@ -180,12 +201,12 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
         trim_csv_scalars(log_dir, history[-1]["step"] if history else -1)
     logger = make_logger(cfg.logger, log_dir, algo.name)
 
-    from tqdm import tqdm
+    from peg_torchrl.progress import Progress
 
     unit = "epoch" if algo.name == "bc" else "episode"
     total = algo.n_iterations if algo.name == "bc" else algo_cfg.episodes
-    bar = tqdm(total=total, initial=history[-1]["step"] if history else 0, desc=f"peg-train {algo.name}",
-               unit=unit, disable=not cfg.progress or None)
+    bar = Progress(total, f"peg-train {algo.name}", unit, enabled=cfg.progress,
+                   initial=history[-1]["step"] if history else 0)
     times = [e["insertion_time_s"] for row in history for e in row.get("episodes", [])]
     t0 = time.time()
     it = start
@@ -219,10 +240,8 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
             state = {"algo": algo.state_dict(), "rng": rng_state(), "history": history}
             save_checkpoint(checkpoint_dir(run_dir), it, state, config, keep=cfg.checkpoint.keep)
         write_history(run_dir / "metrics.jsonl", history)
-        bar.update(step - bar.n)
-        post = {k: f"{row[k]:.2f}" for k in ("success", "insertion_time_s", "loss_bc", "val_accuracy")
-                if k in row}
-        bar.set_postfix(post)
+        bar.update(step - bar.n, **{k: float(row[k]) for k in ("success", "insertion_time_s", "loss_bc",
+                                                               "val_accuracy") if k in row})
     bar.close()
     if hasattr(logger, "experiment") and hasattr(logger.experiment, "files"):
         for f in logger.experiment.files.values():
@@ -233,7 +252,16 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
               "train_wall_s": history[-1]["wall_s"] if history else 0.0}
     line = f"{algo.name}: trained {history[-1]['step'] if history else 0} {unit}s"
     if cfg.eval.episodes:
-        summary = evaluate(batch_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed, cfg.eval.deterministic)
+        with Progress(cfg.eval.episodes, "peg-train held-out evaluation", "episode",
+                      enabled=cfg.progress) as b:
+            done = []
+
+            def progress(result):
+                done.append(result.success)
+                b.update(1, success=sum(done) / len(done))
+
+            summary = evaluate(batch_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed,
+                               cfg.eval.deterministic, progress=progress)
         result["eval"] = summary.to_dict()
         line += f"; {cfg.eval.episodes} held-out episodes: {summary.line()}"
     obs_spec, action_spec = unbatched_specs(eval_env)
@@ -247,16 +275,33 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
     if cfg.plots:
         plot = plot_learning_curves(history, run_dir / "learning_curves.png",
                                     title=f"{algo.name}, seed {cfg.seed}")
-        result["plot"] = str(plot) if plot else None
+        result["plot"] = str(plot)
     tmp = run_dir / "metrics.json.tmp"
     tmp.write_text(json.dumps({"config": config, **result, "history": history}, indent=2, default=str))
     os.replace(tmp, run_dir / "metrics.json")
     print(line)
+    if algo.name == "ppo" and algo_cfg.episodes < PPO_EPISODES_TO_LEARN and cfg.eval.episodes:
+        print(f"note: PPO learns from the task reward alone; on the 6 µm task it took about "
+              f"{PPO_EPISODES_TO_LEARN} episodes to insert (docs/results.md): success is not expected "
+              f"after {algo_cfg.episodes}")
     print(f"run dir {run_dir}: policy.pt, metrics.json, checkpoints/")
     for env in (eval_env, batch_env, train_env):
         if env is not None and not env.is_closed:
             env.close()
     return result
+
+
+def _finished(run_dir: Path, payload: dict, algo) -> dict:
+    """``resume=`` of a run that has nothing left to train: say so, evaluate nothing again,
+    return the run's recorded result (``metrics.json``)."""
+    print(f"{run_dir} is finished (iteration {payload['iteration']} of {algo.n_iterations}): nothing to "
+          f"resume; its results are in {run_dir / 'metrics.json'} (peg-eval checkpoint={run_dir} "
+          "evaluates it again)")
+    metrics = run_dir / "metrics.json"
+    if metrics.is_file():
+        data = json.loads(metrics.read_text())
+        return {k: v for k, v in data.items() if k not in ("config", "history")}
+    return {"algo": algo.name, "run_dir": str(run_dir), "iterations": payload["iteration"]}
 
 
 def _evaluation_env(cfg: DictConfig, eval_env):
