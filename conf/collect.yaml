@@ -10,6 +10,7 @@ defaults:
   - demos: scripted
   - device: keyboard
   - override hydra/job_logging: peg
+  - override hydra/help: peg_collect
   - _self_
 
 seed: 0

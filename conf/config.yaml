@@ -18,6 +18,7 @@ defaults:
   # an experiment's sizes for the chosen algorithm: conf/experiment_algo/<experiment>_<algo>.yaml
   - optional experiment_algo@algo: ${experiment}_${algo}
   - override hydra/job_logging: peg
+  - override hydra/help: peg_train
 
 seed: 0
 n_demos: 8          # demonstrations recorded into demos.path when it holds fewer

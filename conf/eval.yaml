@@ -10,6 +10,7 @@ defaults:
   - eval_schema
   - env: sim
   - override hydra/job_logging: peg
+  - override hydra/help: peg_eval
   - _self_
 
 seed: 0

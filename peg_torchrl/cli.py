@@ -178,6 +178,16 @@ def resume_in_place(prog: str, argv: list[str]) -> list[str]:
     return [*argv, f"hydra.run.dir={run_dir}", "hydra.output_subdir=null"]
 
 
+def print_help(prog: str) -> None:
+    """The command's ``--help``: the template of ``conf/hydra/help/<prog>.yaml`` (what Hydra
+    prints too, without its seconds of listing every config group first)."""
+    from importlib import resources
+
+    name = prog.replace("-", "_")
+    text = (resources.files("peg_torchrl.conf") / "hydra" / "help" / f"{name}.yaml").read_text()
+    print(OmegaConf.create(text)["template"])
+
+
 def _hydra_command(prog: str, config_name: str, check: Callable, app: Callable,
                    rewrite: Optional[Callable[[str, list[str]], list[str]]] = None) -> Callable[[], None]:
     """The console entry point of a Hydra ``app``: an offscreen renderer when headless, moved
@@ -186,6 +196,9 @@ def _hydra_command(prog: str, config_name: str, check: Callable, app: Callable,
     def main() -> None:
         choose_offscreen_backend()
         argv = sys.argv[1:]
+        if argv and argv[0] in ("-h", "--help") and len(argv) == 1:
+            print_help(prog)
+            return
         check_renamed(prog, argv)
         preflight(prog, config_name, check, argv)
         if rewrite is not None:
@@ -258,7 +271,13 @@ def report_main(argv=None) -> int:
 
     from peg_torchrl.evaluation.report import SweepError, report_sweep
 
-    parser = argparse.ArgumentParser(prog="peg-report", description=report_main.__doc__)
+    parser = argparse.ArgumentParser(
+        prog="peg-report", description=report_main.__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n  peg-train -m experiment=smoke algo=gail,bc seed=0,1\n"
+               "  peg-report outputs/multirun/train/latest\n\n"
+               "exit status: 0 when every job finished, 1 when some did not, 2 for a bad directory.\n"
+               "Guide: docs/evaluation.md.")
     parser.add_argument("sweep", help="a multirun dir (outputs/multirun/train/<date>)")
     parser.add_argument("--out", default=None, help="where report.md/.json/.png go (default: the sweep dir)")
     parser.add_argument("--curve", default="insertion_time_ma5_s",
