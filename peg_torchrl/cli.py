@@ -14,6 +14,7 @@ import contextlib
 import dataclasses
 import itertools
 import json
+import os
 import re
 import shutil
 import sys
@@ -405,6 +406,8 @@ def _train_app(cfg: DictConfig) -> dict:
 
         check_current()
         _share_cores_between_jobs(cfg, hydra_cfg)
+        if not cfg.get("resume"):
+            link_latest(hydra_cfg)
         result = train(cfg, run_dir, user_overrides=list(hydra_cfg.overrides.task),
                        base_dir=Path(get_original_cwd()))
     if cfg.get("objective"):
@@ -412,6 +415,24 @@ def _train_app(cfg: DictConfig) -> dict:
 
         return objective_value(result, cfg.objective)
     return result
+
+
+def link_latest(hydra_cfg) -> Path:
+    """Point ``<outputs>/latest`` at this run: ``outputs/train/latest`` at the run dir, or in
+    a multirun ``outputs/multirun/train/latest`` at the sweep dir, so that the next command
+    can name it (``peg-eval checkpoint=outputs/train/latest``, ``peg-report
+    outputs/multirun/train/latest``). The link is relative and replaced atomically."""
+    from hydra.types import RunMode
+
+    target = Path(hydra_cfg.sweep.dir if hydra_cfg.mode == RunMode.MULTIRUN else hydra_cfg.runtime.output_dir)
+    target = target.resolve()
+    link = target.parent / "latest"
+    tmp = target.parent / f".latest.{os.getpid()}"
+    with contextlib.suppress(FileNotFoundError):
+        tmp.unlink()
+    tmp.symlink_to(target.name, target_is_directory=True)
+    os.replace(tmp, link)
+    return link
 
 
 def _share_cores_between_jobs(cfg: DictConfig, hydra_cfg) -> None:
