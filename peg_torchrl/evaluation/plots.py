@@ -132,8 +132,10 @@ def plot_training(run_dir, out=None, title: str = "") -> Path:
     axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
     for ax, (key, label) in zip(axes, panels):
         steps = sorted(curves[key])
-        ax.plot(steps, [curves[key][s] for s in steps], "-o", ms=3)
-        if key == "insertion_time_ma5_s" and curves.get("insertion_time_s"):
+        raw_too = key == "insertion_time_ma5_s" and bool(curves.get("insertion_time_s"))
+        ax.plot(steps, [curves[key][s] for s in steps], "-o", ms=3,
+                label="5-episode mean" if raw_too else None)
+        if raw_too:
             raw = sorted(curves["insertion_time_s"])
             ax.plot(raw, [curves["insertion_time_s"][s] for s in raw], ".", ms=4, alpha=0.5,
                     label="per episode")

@@ -35,14 +35,21 @@ COLUMNS = (
     ("train time (s)", ("train_wall_s",), ".0f"),
 )
 
+#: The range a metric can take (``None``: unbounded on that side): its interval is clipped to
+#: it (a rate never below 0 % or above 100 %, a time never below 0 s).
+RANGES = {"success rate": (0.0, 1.0), "jam rate": (0.0, 1.0), "success": (0.0, 1.0),
+          "insertion time mean (s)": (0.0, None), "last 5-episode mean insertion time (s)": (0.0, None),
+          "train time (s)": (0.0, None), "insertion_time_ma5_s": (0.0, None), "insertion_time_s": (0.0, None),
+          "loss_discriminator": (0.0, None)}
+
 
 class SweepError(ValueError):
     """The directory is not a multirun directory at all."""
 
 
-def mean_ci95(values) -> tuple[float, Optional[float], Optional[float]]:
+def mean_ci95(values, bounds: tuple = (None, None)) -> tuple[float, Optional[float], Optional[float]]:
     """``(mean, low, high)``: the mean and its 95 % Student-t interval (``None`` bounds
-    for fewer than 2 values)."""
+    for fewer than 2 values), clipped to ``bounds`` (the metric's own range)."""
     v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
     if v.size == 0:
         return math.nan, None, None
@@ -52,7 +59,12 @@ def mean_ci95(values) -> tuple[float, Optional[float], Optional[float]]:
     from scipy.stats import t
 
     half = float(t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size))
-    return mean, mean - half, mean + half
+    low, high = mean - half, mean + half
+    if bounds[0] is not None:
+        low = max(low, bounds[0])
+    if bounds[1] is not None:
+        high = min(high, bounds[1])
+    return mean, low, high
 
 
 @dataclass
@@ -288,7 +300,7 @@ def aggregate(runs: list[RunRecord]) -> list[dict]:
         row = {"cell": cell, "runs": len(members), "finished": len(done),
                "seeds": sorted(r.seed for r in done if r.seed is not None)}
         for name, _, _ in COLUMNS:
-            mean, lo, hi = mean_ci95([r.metrics.get(name) for r in done])
+            mean, lo, hi = mean_ci95([r.metrics.get(name) for r in done], RANGES.get(name, (None, None)))
             row[name] = {"mean": mean, "ci95": [lo, hi] if lo is not None else None,
                          "n": sum(r.metrics.get(name) is not None for r in done)}
         out.append(row)
@@ -329,6 +341,8 @@ def markdown(cells: list[dict], runs: list[RunRecord], sweep_dir: str, common: O
 def plot_curves(runs: list[RunRecord], out, curve: str) -> Optional[Path]:
     """One learning curve per cell: ``curve`` per training episode, the mean over the
     finished seeds with a shaded 95 % interval. ``None`` without data."""
+    from matplotlib.ticker import MaxNLocator
+
     from peg_torchrl.evaluation.plots import _figure, _save
 
     cells: dict[str, list[RunRecord]] = {}
@@ -337,11 +351,12 @@ def plot_curves(runs: list[RunRecord], out, curve: str) -> Optional[Path]:
             cells.setdefault(r.cell, []).append(r)
     if not cells:
         return None
+    without = sorted({r.cell for r in runs if r.status == "finished" and not r.curve})
     fig = _figure((8, 4.8))
     ax = fig.add_subplot()
     for k, (cell, members) in enumerate(cells.items()):
         steps = sorted({s for r in members for s in r.curve})
-        stats = [mean_ci95([r.curve.get(s) for r in members]) for s in steps]
+        stats = [mean_ci95([r.curve.get(s) for r in members], RANGES.get(curve, (None, None))) for s in steps]
         mean = np.array([s[0] for s in stats])
         ax.plot(steps, mean, "-o", ms=3, color=f"C{k}", label=f"{cell} (n={len(members)})")
         lo = np.array([s[1] if s[1] is not None else np.nan for s in stats])
@@ -351,11 +366,16 @@ def plot_curves(runs: list[RunRecord], out, curve: str) -> Optional[Path]:
     label = {"insertion_time_ma5_s": "insertion time (s), 5-episode mean",
              "insertion_time_s": "insertion time (s)", "success": "training success rate",
              "generator_reward": "generator reward", "loss_discriminator": "discriminator loss"}
-    ax.set_xlabel("training episode (BC: epoch)")
+    bc = any("algo=bc" in r.overrides for rs in cells.values() for r in rs)  # its steps are epochs
+    ax.set_xlabel("training episode (BC: epoch)" if bc else "training episode")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel(label.get(curve, curve))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title("mean over seeds, shaded: 95 % interval")
+    title = "mean over seeds, shaded: 95 % interval"
+    if without:  # e.g. BC: it trains epochs on the demos and has no per-episode insertion time
+        title += f"\nno {curve} curve: {', '.join(without)}"
+    ax.set_title(title, fontsize=9)
     return _save(fig, out)
 
 

@@ -7,6 +7,7 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import Optional
 
 from omegaconf import DictConfig
 
@@ -58,14 +59,15 @@ def moving_average(values: list[float], n: int = 5) -> list[float]:
             for i in range(len(values))]
 
 
-def plot_learning_curves(history: list[dict], out, title: str = "") -> Path:
+def plot_learning_curves(history: list[dict], out, title: str = "") -> Optional[Path]:
     """Insertion time per training episode with its 5-episode moving average (the paper's
     plot), generator (discriminator) reward, discriminator loss and evaluation success, as
-    a PNG."""
+    a PNG (``None`` when the history holds none of them); whole episodes on the x axes."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     episodes = [e for row in history for e in row.get("episodes", [])]
     panels = [("insertion time (s)", None), ("generator reward (sum per episode)", "generator_reward"),
@@ -89,6 +91,7 @@ def plot_learning_curves(history: list[dict], out, title: str = "") -> Path:
             ax.plot([r["step"] for r in rows], [r[key] for r in rows], "-o", ms=3)
             ax.set_xlabel("training episode" if "loss_bc" != key else "epoch")
         ax.set_ylabel(label, fontsize=8)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.grid(alpha=0.3)
     if title:
         axes[0, 0].set_title(title)

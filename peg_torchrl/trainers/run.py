@@ -275,7 +275,7 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
     if cfg.plots:
         plot = plot_learning_curves(history, run_dir / "learning_curves.png",
                                     title=f"{algo.name}, seed {cfg.seed}")
-        result["plot"] = str(plot)
+        result["plot"] = str(plot) if plot else None
     tmp = run_dir / "metrics.json.tmp"
     tmp.write_text(json.dumps({"config": config, **result, "history": history}, indent=2, default=str))
     os.replace(tmp, run_dir / "metrics.json")
