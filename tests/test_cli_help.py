@@ -48,7 +48,7 @@ def test_help_lists_its_groups_with_every_choice_and_no_internals(prog):
         assert "algo=" not in text.split("Useful settings")[0] and "experiment=" not in text
 
 
-@pytest.mark.parametrize("prog", sorted(COMMANDS))
+@pytest.mark.parametrize("prog", ["peg-eval"])  # Hydra's own --help takes seconds: one command
 def test_the_quick_help_is_what_hydra_prints(prog):
     """``--help`` alone skips Hydra's listing of every group; it prints the same template."""
     entry, _ = COMMANDS[prog]

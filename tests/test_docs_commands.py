@@ -5,7 +5,7 @@ headless commands run, in the README's order, at smoke size.
 preflight (composition with every override, every check a bad value gets);
 ``peg-robot-emulator``, ``python -m peg_torchrl...`` and ``python benchmarks/...`` lines
 pass their argument parsers. "Smoke size": the README's overrides, then the toy task
-(50 µm, a 3 mm hole, 2.5 s episodes) and a few episodes appended (a preset a line names is
+(50 µm, a 3 mm hole, 1.5 s episodes) and a few episodes appended (a preset a line names is
 replaced by ``experiment=smoke``; a sweep keeps the first two values of its first swept key
 and the first of the others); commands that need a display, a robot or the network are left
 out of the run (their lines are still checked)."""
@@ -30,7 +30,10 @@ HYDRA_COMMANDS = {"peg-train": ("config", config_checks.check_train),
                   "peg-collect": ("collect", config_checks.check_collect)}
 ENTRY = {"peg-train": "train_main", "peg-eval": "eval_main", "peg-collect": "collect_main",
          "peg-report": "report_main"}
-SMOKE_TASK = ["env.clearance_um=50", "env.task.geometry.hole_depth_mm=3", "env.task.episode.time_limit_s=2.5"]
+#: What a library prints that a command must not: warnings, log records, tracebacks (a
+#: multirun's "[HYDRA] Launching 2 jobs" lines are the sweep's own).
+NOISE = re.compile(r"Warning|WARNING|INFO|Traceback|GLFW|absl|Exception ignored|^\[20\d\d-(?!.*\]\[HYDRA\])")
+SMOKE_TASK = ["env.clearance_um=50", "env.task.geometry.hole_depth_mm=3", "env.task.episode.time_limit_s=1.5"]
 
 
 def command_lines(path: Path):
@@ -147,12 +150,13 @@ def smoke_size(argv: list[str]):
         size = ["algo.epochs=2"] if "algo=bc" in args else ["algo.episodes=1"]
         if any(a.startswith("algo=") and "," in a for a in args):
             size = []  # a sweep over algorithms: experiment=smoke sizes each
-        return [prog, *args, "experiment=smoke", "n_demos=2", "eval.episodes=2", *size]
+        return [prog, *args, "experiment=smoke", "env.task.episode.time_limit_s=1.5", "n_demos=2",
+                "eval.episodes=1", *size]
     if prog == "peg-eval":
         extra = ["video_opts.episodes=1"] if "video=true" in args else []
         if any(a.startswith("env.num_envs=") for a in args):
             extra.append("env.num_envs=2")
-        return [prog, *args, *SMOKE_TASK, "n_episodes=2", *extra]
+        return [prog, *args, *SMOKE_TASK, "n_episodes=2", "traces=1", *extra]
     if prog == "peg-collect":
         return [prog, *args, *SMOKE_TASK, "n_episodes=1"]
     return [prog, *args]
@@ -182,6 +186,8 @@ def test_readme_headless_commands_run_at_smoke_size(tmp_path):
             continue  # the quick start's full-size run is the main job itself, not a test
         out = _run(smoke, tmp_path)
         assert out.returncode == 0, f"{' '.join(smoke)}\n{out.stdout[-1500:]}\n{out.stderr[-3000:]}"
+        noise = [line for line in (out.stdout + out.stderr).splitlines() if NOISE.search(line)]
+        assert not noise, f"{' '.join(smoke)} printed more than its own lines: {noise[:5]}"
         ran.append(smoke[:2])
     assert len(ran) >= 10, ran
     assert (tmp_path / "outputs" / "train" / "latest" / "policy.pt").is_file()

@@ -67,6 +67,15 @@ def test_the_smoke_run_shows_a_policy_that_inserts_and_its_curves(smoke):
     assert metrics["plot"] and (run / "learning_curves.png").stat().st_size > 0
 
 
+def test_the_run_config_holds_the_clearance_once(smoke):
+    import yaml
+
+    cwd, _ = smoke
+    config = yaml.safe_load((cwd / "outputs" / "train" / "latest" / "config.yaml").read_text())
+    assert config["env"]["clearance_um"] is None
+    assert config["env"]["task"]["geometry"]["clearance_um"] == 50.0
+
+
 def test_plotting_is_a_dependency_of_the_main_job():
     requires = metadata.requires("peg-torchrl") or []
     assert any(r.startswith("matplotlib") and "extra ==" not in r for r in requires), requires

@@ -378,7 +378,8 @@ def test_checkpoint_of_another_config_or_version_is_refused(demos, tmp_path, mon
     tiny = ["algo.episodes=1", "eval.episodes=0", "algo.ppo_epochs=1"]
     train(smoke(demos, *tiny, "algo.discriminator_iters=1"), tmp_path)
     other = smoke(demos, *tiny, "algo.discriminator_iters=3", f"resume={tmp_path}")
-    with pytest.raises(CheckpointError, match=r"different config \(algo.discriminator_iters: 1 vs 3\)"):
+    differs = r"algo.discriminator_iters: 1 vs 3 \(the run vs this command line\)"
+    with pytest.raises(CheckpointError, match=differs):
         train(other, tmp_path / "x", user_overrides=["algo.discriminator_iters=3", f"resume={tmp_path}"])
     monkeypatch.setattr(peg_torchrl, "__version__", "9.9.9")
     with pytest.raises(CheckpointError, match="written by peg-torchrl 0.1.0, this is 9.9.9"):
