@@ -92,7 +92,15 @@ class Bounds:
             raise error(f"{name}={value!r} is invalid: expected {self.expected()}")
 
 
+#: A run's seed: numpy's global generator takes 32-bit seeds, and the env's streams and
+#: torch's generator are seeded from the same number.
+SEED = dict(ge=0, lt=2**32, integer=True, note="a 32-bit unsigned seed")
+
+
 def _num(value: float) -> str:
+    """``0.5``, ``1e-06``; whole numbers in full (``4294967296``, not ``4.29497e+09``)."""
+    if float(value).is_integer() and abs(value) < 1e16:
+        return str(int(value))
     return f"{value:g}"
 
 

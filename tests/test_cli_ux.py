@@ -63,6 +63,13 @@ def test_every_preset_composes_with_every_algo_and_env(preset, algo, env):
     (["env.task.episode.success_tolerance_mm=30"], "episode.success_tolerance_mm=30.0 is invalid"),
     (["seed=0,1"], "seed=0,1 sweeps seed: add -m (--multirun)"),
     (["-m", "algo=gail,bc", "algo.episodes=3"], "algo.episodes is not a setting of algo"),
+    (["seed=-5"], "seed=-5 is invalid: expected an integer in [0, 4294967296)"),
+    (["seed=18446744073709551616"], "seed=18446744073709551616 is invalid"),
+    (["env.task.episode.time_limit_s=1e-9"], "episode.time_limit_s=1e-09 is invalid: expected >= "
+                                             "episode.control_timestep_s"),
+    (["env.history=-1"], "env.history=-1 is invalid: expected an integer >= 1"),
+    (["env.num_envs=0"], "env.num_envs=0 is invalid"),
+    (["env.num_envs=-3"], "env.num_envs=-3 is invalid"),
 ])
 def test_a_bad_key_or_value_is_one_line_before_torch_and_leaves_no_run_dir(tmp_path, args, expected):
     out = run_command("peg-train", args, tmp_path, check_torch=True)
@@ -78,6 +85,9 @@ def test_a_bad_key_or_value_is_one_line_before_torch_and_leaves_no_run_dir(tmp_p
     ("peg-eval", ["algo=bc"], "algo"),  # peg-train's group, no peg-eval setting
     ("peg-eval", ["env.num_envs=0"], "env.num_envs"),
     ("peg-collect", ["demos.pth=x"], "demos.pth is not a setting of demos: did you mean demos.path?"),
+    ("peg-collect", ["n_episodes=-1"], "n_episodes=-1 is invalid: expected an integer >= 0"),
+    ("peg-eval", ["n_episodes=0"], "n_episodes=0 is invalid: expected an integer >= 1"),
+    ("peg-eval", ["seed=-1"], "seed=-1 is invalid"),
     ("peg-collect", ["demos=scripted", "env=hardware", "n_episodes=1"], "demos=scripted records"),
 ])
 def test_eval_and_collect_errors_are_one_line(tmp_path, prog, args, expected):

@@ -341,6 +341,30 @@ def test_each_damage_gets_one_clear_error_and_changes_nothing(dataset, copy, dam
     assert tree_digest(copy) == before
 
 
+def _mtimes(path: Path) -> dict:
+    return {str(p.relative_to(path)): p.stat().st_mtime_ns for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def test_loading_only_reads_even_when_tensordicts_header_lies(dataset, copy):
+    """tensordict's own ``meta.json`` in the steps dir declaring ``pose`` [N, 7]: loading
+    maps the files read-only with the layout's shapes, so it neither grows ``pose.memmap``
+    nor trusts the header; bytes and mtimes stay as they were."""
+    meta = json.loads((copy / "meta.json").read_text())
+    steps_dir = copy / meta["steps_dir"]
+    td_meta = json.loads((steps_dir / "meta.json").read_text())
+    td_meta["pose"]["shape"] = [meta["n_steps"], 7]
+    (steps_dir / "meta.json").write_text(json.dumps(td_meta))
+    before, stamps = tree_digest(copy), _mtimes(copy)
+    assert_same_steps(read_demos(copy).steps, read_demos(dataset[0]).steps)
+    load_demos(copy)
+    with pytest.raises(DemoDataError):  # and a failed load reads only too
+        with open(steps_dir / "depth.memmap", "r+b") as f:
+            f.truncate(8)
+        before, stamps = tree_digest(copy), _mtimes(copy)
+        read_demos(copy).steps
+    assert tree_digest(copy) == before and _mtimes(copy) == stamps
+
+
 @pytest.mark.parametrize("edit, field, words", [
     (lambda s: s.set("pose", s["pose"][:, :5]), "pose", "shape"),
     (lambda s: s.set("action", s["action"].float()), "action", "dtype float32, expected int64"),

@@ -8,7 +8,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
-from peg_torchrl.bounds import bounded
+from peg_torchrl.bounds import SEED, bounded
 from peg_torchrl.collection.devices import CONTROLS, DEFAULT_BINDINGS, KeyboardDevice, SpaceMouseDevice
 from peg_torchrl.collection.labels import WrenchLabeller
 from peg_torchrl.collection.record import LABELS
@@ -87,8 +87,8 @@ class CollectConfig:
     env: Any = None
     demos: Any = None
     device: Any = None
-    n_episodes: int = 8
-    seed: int = 0
+    n_episodes: int = bounded(8, ge=0, integer=True, unit="episodes", note="0: record none")
+    seed: int = bounded(0, **SEED)
     plot: bool = False
     plot_episode: int = -1
     output: str = "collect.json"

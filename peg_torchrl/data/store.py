@@ -27,6 +27,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Optional
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 
@@ -61,6 +62,27 @@ class DemoDataError(ValueError):
 
 def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def read_fields(steps_dir, n: int) -> TensorDict:
+    """The ``n`` steps of a steps directory, copied into memory from read-only maps of its
+    ``.memmap`` files with the layout's own shapes and dtypes (:data:`FIELDS`): loading
+    never writes, and a file's header (tensordict's ``meta.json`` in the directory, which a
+    damaged dataset may contradict) is not trusted. Sizes are checked by the caller."""
+    steps = TensorDict(batch_size=[n])
+    for key, (shape, dtype) in FIELDS.items():
+        file = field_file(steps_dir, key)
+        np_dtype = torch.empty((), dtype=dtype).numpy().dtype
+        try:
+            mapped = np.memmap(file, dtype=np_dtype, mode="r", shape=(n, *shape)) if n else \
+                np.empty((0, *shape), dtype=np_dtype)
+            values = torch.from_numpy(np.array(mapped))  # a copy: the map closes with it
+        except (OSError, ValueError) as e:
+            raise DemoDataError(file, key_name(key), f"cannot be read ({type(e).__name__}: {e}): "
+                                "the file is truncated or damaged") from None
+        del mapped
+        steps.set(key, values)
+    return steps
 
 
 def field_file(steps_dir: Path, key) -> Path:
@@ -314,14 +336,7 @@ class DemoStore:
             if size != expected:
                 raise DemoDataError(file, key_name(key), f"{size} bytes, expected {expected} ({n} steps of "
                                     f"{dtype_name(dtype)} {list(shape)}): the file is truncated or damaged")
-        try:
-            steps = TensorDict.load_memmap(steps_dir).to_tensordict()
-        except Exception as e:  # noqa: BLE001 - any failure here means damaged files
-            raise DemoDataError(steps_dir, None, f"cannot be read as a memory-mapped TensorDict "
-                                f"({type(e).__name__}: {e})") from None
-        if steps.batch_size != torch.Size([n]):
-            raise DemoDataError(steps_dir / META_FILE, None, f"batch size {list(steps.batch_size)}, "
-                                f"expected [{n}] as the dataset's meta.json lists")
+        steps = read_fields(steps_dir, n)
         validate_steps(steps, steps_dir, meta["episodes"], file_of=lambda key: field_file(steps_dir, key))
         return steps
 

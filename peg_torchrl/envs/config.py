@@ -260,6 +260,8 @@ class TaskConfig(_GroupedConfig):
         e, g = self.episode, self.geometry
         require(e.success_tolerance_mm < g.hole_depth_mm, "episode.success_tolerance_mm",
                 e.success_tolerance_mm, f"< geometry.hole_depth_mm={g.hole_depth_mm}")
+        require(e.time_limit_s >= e.control_timestep_s, "episode.time_limit_s", e.time_limit_s,
+                f">= episode.control_timestep_s={e.control_timestep_s} s (at least one control step)")
 
     def task(self) -> TaskConfig:
         """The task contract alone (a plain :class:`TaskConfig`)."""

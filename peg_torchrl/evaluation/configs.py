@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from peg_torchrl.bounds import SEED, bounded
 from peg_torchrl.envs.expert import ExpertConfig
 
 
@@ -38,12 +39,12 @@ class EvalConfig:
     checkpoint: Optional[str] = None
     deterministic: bool = False
     compare_untrained: bool = False
-    n_episodes: int = 20
-    seed: int = 0
-    threads: int = 1
+    n_episodes: int = bounded(20, ge=1, integer=True, unit="episodes")
+    seed: int = bounded(0, **SEED)
+    threads: int = bounded(1, ge=1, integer=True)
     progress: bool = True
     plots: bool = True
-    traces: int = 5
+    traces: int = bounded(5, ge=0, integer=True, unit="episodes")
     video: bool = False
     video_opts: VideoConfig = field(default_factory=VideoConfig)
     sweep: Optional[str] = None

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
-from peg_torchrl.bounds import bounded
+from peg_torchrl.bounds import SEED, bounded
 from peg_torchrl.objectives.bc import BCLossConfig
 from peg_torchrl.objectives.gail import GAILLossConfig
 from peg_torchrl.objectives.ppo import PPOLossConfig
@@ -115,7 +115,7 @@ class TrainEvalConfig:
     episodes: int = bounded(20, ge=0, integer=True, note="0: no evaluation")
     every: int = bounded(0, ge=0, integer=True, unit="episodes", note="0: only at the end")
     deterministic: bool = False
-    seed: int = 1_000_000
+    seed: int = bounded(1_000_000, **SEED)
     batch: int = bounded(20, ge=1, integer=True, unit="simulations", note="1: one episode at a time")
 
 
@@ -137,7 +137,7 @@ class TrainConfig:
     discriminator: Any = None
     demos: Any = None
     logger: Any = None
-    seed: int = 0
+    seed: int = bounded(0, **SEED)
     n_demos: int = bounded(8, ge=1, integer=True, unit="demonstrations")
     resume: Optional[str] = None
     threads: int = bounded(1, ge=1, integer=True)
