@@ -226,15 +226,16 @@ def _holds_only_hydra_files(run_dir: Path) -> bool:
 
 
 @contextlib.contextmanager
-def reported(prog: str, run_dir, errors: Callable[[], tuple] = user_errors):
-    """Run a command's body: an error of ``errors()`` is one line and exit status 2, and a
-    run dir holding nothing but Hydra's own files is removed (a failed start leaves none)."""
+def reported(prog: str, run_dir, errors: Callable[[], tuple] = user_errors, remove_empty: bool = True):
+    """Run a command's body: an error of ``errors()`` is one line and exit status 2, and
+    (``remove_empty``) a run dir holding nothing but Hydra's own files, which this command
+    made, is removed (a failed start leaves none)."""
     try:
         yield
     except Exception as exc:
         if not isinstance(exc, errors()):
             raise
-        if _holds_only_hydra_files(Path(run_dir)):
+        if remove_empty and _holds_only_hydra_files(Path(run_dir)):
             shutil.rmtree(run_dir, ignore_errors=True)
         fail(prog, str(exc))
 
@@ -400,7 +401,8 @@ def _train_app(cfg: DictConfig) -> dict:
 
     hydra_cfg = HydraConfig.get()
     run_dir = hydra_cfg.runtime.output_dir
-    with reported("peg-train", run_dir):
+    # resume=RUN runs in the run's own dir (resume_in_place): never removed here
+    with reported("peg-train", run_dir, remove_empty=not cfg.get("resume")):
         from peg_torchrl.conf_snapshot import check_current
         from peg_torchrl.trainers import train
 

@@ -361,7 +361,7 @@ def test_loading_only_reads_even_when_tensordicts_header_lies(dataset, copy):
         with open(steps_dir / "depth.memmap", "r+b") as f:
             f.truncate(8)
         before, stamps = tree_digest(copy), _mtimes(copy)
-        read_demos(copy).steps
+        _ = read_demos(copy).steps
     assert tree_digest(copy) == before and _mtimes(copy) == stamps
 
 

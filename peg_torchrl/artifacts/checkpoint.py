@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import pickle
 import re
 from pathlib import Path
 from typing import Optional
@@ -106,17 +107,53 @@ def save_checkpoint(directory, iteration: int, state: dict, config: dict, keep: 
     return path
 
 
-def find_checkpoint(path) -> Path:
-    """A checkpoint file, or the newest one of a run dir or of its ``checkpoints/``."""
+class DamagedCheckpointError(CheckpointError):
+    """A checkpoint file that cannot be read (truncated, foreign, or holding more than
+    tensors and plain data)."""
+
+
+def checkpoint_files(path) -> list[Path]:
+    """A checkpoint file itself, or a run dir's checkpoints (its ``checkpoints/``), newest
+    first. A run dir without any says that there is nothing to resume."""
     path = Path(path)
     if path.is_file():
-        return path
+        return [path]
     for directory in (checkpoint_dir(path), path):
         found = list_checkpoints(directory)
         if found:
-            return found[-1]
+            return found[::-1]
+    if path.is_dir() and ((path / "config.yaml").is_file() or (path / ".hydra").is_dir()):
+        raise CheckpointError(f"resume={str(path)!r}: the run holds no checkpoint yet (it stopped before "
+                              "its first iteration ended): nothing to resume; start it again without resume=")
     raise CheckpointError(f"resume={str(path)!r} is invalid: expected a checkpoint file or a run dir "
                           "holding checkpoints/ckpt_*.pt")
+
+
+def find_checkpoint(path) -> Path:
+    """A checkpoint file, or the newest one of a run dir or of its ``checkpoints/``."""
+    return checkpoint_files(path)[0]
+
+
+def load_resumable(path) -> dict:
+    """:func:`load_checkpoint` of ``path``; for a run dir, the newest checkpoint that reads,
+    with a warning naming each damaged one passed over (a file named explicitly gets no
+    fallback). Raises :class:`CheckpointError` when none reads."""
+    import warnings
+
+    files = checkpoint_files(path)
+    damaged = []
+    for file in files:
+        try:
+            payload = load_checkpoint(file)
+        except DamagedCheckpointError as exc:
+            if Path(path).is_file():
+                raise
+            damaged.append(str(exc))
+            continue
+        for problem in damaged:
+            warnings.warn(f"{problem}; resuming from the older {file.name}", stacklevel=2)
+        return payload
+    raise CheckpointError(f"resume={str(path)!r}: no checkpoint reads: {'; '.join(damaged)}")
 
 
 def load_checkpoint(path, config: Optional[dict] = None) -> dict:
@@ -125,12 +162,17 @@ def load_checkpoint(path, config: Optional[dict] = None) -> dict:
     checkpoints written before these were recorded are not checked) and (when ``config`` is
     given) that it was made with the same config. Raises :class:`CheckpointError`."""
     path = find_checkpoint(path)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+    try:  # tensors and plain data only: unpickling a crafted file never runs its code
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        what = str(exc).split("WeightsUnpickler error:")[-1].strip().splitlines()[0]
+        raise DamagedCheckpointError(f"{path}: holds more than tensors and plain data ({what}); a "
+                                     "peg-torchrl checkpoint holds nothing else: not loaded") from None
     except Exception as exc:  # a truncated or foreign file
-        raise CheckpointError(f"{path}: cannot be read as a checkpoint ({exc})") from exc
+        raise DamagedCheckpointError(f"{path}: cannot be read as a checkpoint ({type(exc).__name__}: "
+                              f"{exc})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: is not a peg-torchrl checkpoint")
+        raise DamagedCheckpointError(f"{path}: is not a peg-torchrl checkpoint")
     if payload["package_version"] != peg_torchrl.__version__:
         raise CheckpointError(f"{path}: was written by peg-torchrl {payload['package_version']}, this is "
                               f"{peg_torchrl.__version__}: resume with the version that wrote it")

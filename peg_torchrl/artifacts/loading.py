@@ -96,7 +96,7 @@ def load_eval_policy(path, deterministic: bool = False) -> LoadedPolicy:
                                       f"checkpoints: {expected}")
             file = found[-1]
     try:
-        payload = torch.load(file, map_location="cpu", weights_only=False)
+        payload = torch.load(file, map_location="cpu", weights_only=True)  # never runs a file's code
     except Exception as exc:  # not a torch file, truncated, ...
         raise PolicyLoadError(f"checkpoint={str(file)!r} cannot be read as a policy or checkpoint "
                               f"({type(exc).__name__}: {exc}): {expected}") from None

@@ -45,14 +45,27 @@ def seed_everything(seed: int) -> None:
 
 
 def rng_state() -> dict:
-    """The global RNG states (python, numpy, torch), for a checkpoint."""
-    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    """The global RNG states (python, numpy, torch), for a checkpoint: tensors and plain
+    values only (numpy's key array as a tensor), so that it loads with
+    ``torch.load(weights_only=True)``."""
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {"python": random.getstate(), "torch": torch.get_rng_state(),
+            "numpy": {"name": name, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+                      "has_gauss": int(has_gauss), "cached_gaussian": float(cached)}}
 
 
 def set_rng_state(state: dict) -> None:
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+    random.setstate(_python_state(state["python"]))
+    n = state["numpy"]
+    np.random.set_state((n["name"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
+                         n["cached_gaussian"]))
     torch.set_rng_state(state["torch"])
+
+
+def _python_state(state):
+    """``random.setstate`` wants tuples; a safe load may give lists."""
+    version, internal, gauss = state
+    return int(version), tuple(int(x) for x in internal), gauss
 
 
 def episode_seed(seed: int, episode: int) -> int:

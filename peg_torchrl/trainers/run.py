@@ -19,8 +19,7 @@ from peg_torchrl.artifacts.checkpoint import (
     VOLATILE_KEYS,
     CheckpointError,
     checkpoint_dir,
-    find_checkpoint,
-    load_checkpoint,
+    load_resumable,
     nested_differences,
     save_checkpoint,
 )
@@ -135,7 +134,7 @@ def _resolve_resume(cfg: DictConfig, user_overrides: Optional[list[str]]):
     ``user_overrides=None`` (a caller with a composed config): all of it must agree."""
     if not cfg.resume:
         return cfg, None
-    payload = load_checkpoint(find_checkpoint(cfg.resume))
+    payload = load_resumable(cfg.resume)
     stored = OmegaConf.create(payload["config"])
     composed = OmegaConf.to_container(cfg, resolve=True)
     differ = nested_differences(payload["config"], composed, arrow=" vs ",
