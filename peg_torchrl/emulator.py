@@ -51,6 +51,8 @@ from peg_torchrl.robot.protocol import (
     Status,
     decode,
     encode_state,
+    next_seq,
+    seq_newer,
 )
 from peg_torchrl.robot.serving import Serving
 
@@ -228,8 +230,8 @@ class RobotEmulator(Serving):
         elif self.peer is None:
             c["not_linked"] += 1
             return
-        elif cmd.seq <= self._last_cmd_seq:
-            c["old_seq"] += 1  # duplicate, reordered or delayed
+        elif not seq_newer(cmd.seq, self._last_cmd_seq):
+            c["old_seq"] += 1  # duplicate, reordered or delayed (serial-number order: wraps continue)
             return
         else:
             self._last_cmd_seq = cmd.seq
@@ -317,7 +319,7 @@ class RobotEmulator(Serving):
         return s
 
     def _reply(self, cmd: Command, addr) -> None:
-        self._seq += 1
+        self._seq = next_seq(self._seq)
         p = self.physics
         values = [*p.peg_pose(), *p.wrist_wrench(), *p.wrench_command(), self.task.penetration_um]
         if not all(math.isfinite(v) for v in values):  # a failed simulation: report a fault

@@ -380,3 +380,22 @@ def test_emergency_stop_is_reported_and_refuses_until_released(emulator):
         assert emulator.state == ControllerState.RUNNING and not bool(td["next", "done"])
     finally:
         env.close()
+
+
+def test_the_sequence_wrap_continues_the_link_at_both_ends(emulator):
+    """The PC's 2³² − 1 → 1 and the emulator's own reply counter wrapping: every RUN after
+    the wrap is answered, and the emulator keeps serving. (Both ends are moved to just
+    before the wrap together, as 497 days at 100 Hz would bring them.)"""
+    from peg_torchrl.robot import ControllerLink, LinkConfig
+    from peg_torchrl.robot.protocol import MAX_SEQ
+
+    with ControllerLink("127.0.0.1", emulator.address[1], 0.01, LinkConfig(**LOOSE)) as link:
+        link.start()
+        link.exchange(Mode.RESET, start_pose=(0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+        link._seq = emulator._last_cmd_seq = MAX_SEQ - 3     # next commands: 2³² − 3 ... 2³² − 1, 1, 2 ...
+        link._last_reply_seq = emulator._seq = MAX_SEQ - 2   # next replies: 2³² − 2, 2³² − 1, 1, 2 ...
+        answered = [link.exchange(Mode.RUN, (0.0, 0.0, -1.0, 0.0, 0.0, 0.0)) for _ in range(6)]
+        assert [st.echo_seq for st in answered] == [MAX_SEQ - 2, MAX_SEQ - 1, MAX_SEQ, 1, 2, 3]
+        assert [st.seq for st in answered] == [MAX_SEQ - 1, MAX_SEQ, 1, 2, 3, 4]
+        assert link.stats.summary()["missed"] == 0
+    assert emulator.counts["old_seq"] == 0

@@ -34,7 +34,6 @@ from typing import Optional
 from peg_torchrl.robot.config import LinkConfig, check_host, check_port
 from peg_torchrl.robot.machine import cpu_steal_s
 from peg_torchrl.robot.protocol import (
-    MAX_SEQ,
     ZERO6,
     Command,
     Mode,
@@ -43,6 +42,8 @@ from peg_torchrl.robot.protocol import (
     State,
     decode,
     encode_command,
+    next_seq,
+    seq_newer,
 )
 
 log = logging.getLogger("peg_torchrl.hardware.link")
@@ -195,7 +196,7 @@ class ControllerLink:
 
     # --- sending and receiving -------------------------------------------------------
     def _send(self, mode: Mode, wrench=ZERO6, start_pose=ZERO6) -> tuple[int, int]:
-        self._seq = 1 if self._seq >= MAX_SEQ else self._seq + 1
+        self._seq = next_seq(self._seq)
         t = time.monotonic_ns()
         data = encode_command(Command(self._seq, mode, wrench, start_pose, t))
         try:
@@ -220,7 +221,7 @@ class ControllerLink:
         if st.seq == self._last_reply_seq:
             s.duplicate += 1
             return None
-        if st.seq < self._last_reply_seq:
+        if not seq_newer(st.seq, self._last_reply_seq):
             s.out_of_order += 1
             return None
         if st.echo_seq != seq:

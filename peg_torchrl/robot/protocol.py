@@ -42,6 +42,24 @@ COMMAND_SIZE = HEADER.size + COMMAND_BODY.size + CRC.size
 STATE_SIZE = HEADER.size + STATE_BODY.size + CRC.size
 MAX_SEQ = 2**32 - 1
 
+
+def next_seq(seq: int) -> int:
+    """The sequence number after ``seq``: 1, 2, ..., 2³² − 1, then 1 again (0 is never sent)."""
+    return 1 if seq >= MAX_SEQ else seq + 1
+
+
+def seq_newer(seq: int, last: int) -> bool:
+    """Whether ``seq`` comes after ``last`` in serial-number arithmetic (RFC 1982 on u32):
+    ``(seq - last) mod 2³²`` in 1 .. 2³¹ − 1, so that the wrap 2³² − 1 → 1 continues the
+    sequence; ``last < 0`` (nothing accepted yet) accepts any ``seq``.
+
+    >>> seq_newer(5, 4), seq_newer(4, 5), seq_newer(1, MAX_SEQ), seq_newer(MAX_SEQ, 1)
+    (True, False, True, False)
+    """
+    if last < 0:
+        return True
+    return 0 < (seq - last) % 2**32 < 2**31
+
 ZERO6 = (0.0,) * 6
 
 
