@@ -116,9 +116,25 @@ def largest_batch(cfg: DictConfig) -> int:
     return max(1, n)
 
 
+def check_reset_targets(env: DictConfig, error: type[Exception] = ConfigError) -> None:
+    """``env=hardware``: every start pose the task can draw lies inside the safety
+    workspace (a RESET is a planned motion of the arm)."""
+    from peg_torchrl.robot.config import SafetyConfig
+
+    if env is None or "safety" not in env or "task" not in env:
+        return
+    start = env.task.start
+    try:
+        safety = SafetyConfig(**OmegaConf.to_container(env.safety, resolve=True))
+        safety.check_start_distribution(start.xy_range_mm, start.height_mm, error)
+    except ValueError as exc:
+        raise error(f"env.{exc}") from None
+
+
 def _check_common(cfg: DictConfig, batch: int, error: type[Exception]) -> None:
     check_structure(cfg, error)
     check_task(cfg.get("env"), error)
+    check_reset_targets(cfg.get("env"), error)
     if cfg.get("env") is not None and "workers" in cfg.env:
         resolve_workers(cfg.env.workers, batch, "env.workers", error)
 

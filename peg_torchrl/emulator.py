@@ -81,6 +81,17 @@ class EmulatorConfig:
     robot_max_force_n: float = bounded(100.0, gt=0, unit="N")
     robot_max_torque_nm: float = bounded(5.0, gt=0, unit="N·m")
     session_timeout_s: float = bounded(2.0, gt=0, unit="s")
+    workspace_xy_mm: float = bounded(50.0, gt=0, unit="mm", note="the controller's own guarded box")
+    workspace_z_min_mm: float = bounded(-30.0, unit="mm")
+    workspace_z_max_mm: float = bounded(50.0, unit="mm")
+
+    def reset_target_outside(self, pose) -> bool:
+        """Whether a RESET target (tip x, y, z mm in the hole frame) lies outside the box."""
+        if len(pose) != 6 or not all(math.isfinite(v) for v in pose):
+            return True
+        x, y, z = pose[:3]
+        return (abs(x) > self.workspace_xy_mm or abs(y) > self.workspace_xy_mm
+                or not self.workspace_z_min_mm <= z <= self.workspace_z_max_mm)
 
     def __post_init__(self) -> None:
         check_host("host", self.host)
@@ -258,7 +269,15 @@ class RobotEmulator(Serving):
         if self.estop and cmd.mode in (Mode.RESET, Mode.RUN):
             c["refused_estop"] += 1
             return
-        if cmd.mode == Mode.RESET:
+        if cmd.mode == Mode.RESET and self.config.reset_target_outside(cmd.start_pose):
+            c["reset_refused"] += 1  # never moves there: holds, LIMIT_HIT in the reply
+            self.physics.set_wrench_command(ZERO6)
+            self._limit_hit = True
+            if self.state not in _LATCHED:
+                self.state = ControllerState.HOLDING
+            log.warning("emulator: RESET target %s outside the controller's box: refused",
+                        list(cmd.start_pose))
+        elif cmd.mode == Mode.RESET:
             with self.physics.reset_context():
                 self.task.start_episode(self.physics, cmd.start_pose)
             self.steps = 0
@@ -371,7 +390,8 @@ then, in another shell:
 SIGUSR1 presses / releases the emulated emergency stop; SIGINT/SIGTERM stop the emulator.
 
 keys: host, port (0: a free port), peer_host (null: any sender), watchdog_periods,
-robot_max_force_n, robot_max_torque_nm, session_timeout_s, clearance_um, task.<group>.<field>
+robot_max_force_n, robot_max_torque_nm, session_timeout_s, workspace_xy_mm, workspace_z_min_mm,
+workspace_z_max_mm, clearance_um, task.<group>.<field>
 (as env.task.* of env=sim), duration_s, log_level.
 """
 

@@ -70,6 +70,8 @@ def test_every_preset_composes_with_every_algo_and_env(preset, algo, env):
     (["env.history=-1"], "env.history=-1 is invalid: expected an integer >= 1"),
     (["env.num_envs=0"], "env.num_envs=0 is invalid"),
     (["env.num_envs=-3"], "env.num_envs=-3 is invalid"),
+    (["env=hardware", "env.task.start.height_mm=500", "env.task.start.xy_range_mm=200"],
+     "env.task.start.xy_range_mm=200.0 is invalid: expected <= safety.workspace_xy_mm=5 mm"),
 ])
 def test_a_bad_key_or_value_is_one_line_before_torch_and_leaves_no_run_dir(tmp_path, args, expected):
     out = run_command("peg-train", args, tmp_path, check_torch=True)

@@ -399,3 +399,44 @@ def test_the_sequence_wrap_continues_the_link_at_both_ends(emulator):
         assert [st.seq for st in answered] == [MAX_SEQ - 1, MAX_SEQ, 1, 2, 3, 4]
         assert link.stats.summary()["missed"] == 0
     assert emulator.counts["old_seq"] == 0
+
+
+def test_a_reset_target_outside_the_pcs_workspace_never_leaves(emulator):
+    from peg_torchrl.robot.safety import SafetyStop
+
+    env = hw_env(emulator.address[1])
+    try:
+        env.reset()
+        resets = emulator.counts["reset"]
+        with pytest.raises(SafetyStop, match=r"RESET target \[-130.0, 119.0, 500.0.*refused before it was "
+                                             r"sent"):
+            env._move_to_start([-130.0, 119.0, 500.0, 0.0, 0.0, 0.0])
+        assert emulator.counts["reset"] == resets
+    finally:
+        env.close()
+
+
+def test_a_start_distribution_beyond_the_workspace_is_refused_at_load():
+    with pytest.raises(ValueError, match=r"task.start.xy_range_mm=200.0 is invalid: expected <= "
+                                         r"safety.workspace_xy_mm=5 mm"):
+        hw_env(10040, task={"xy_range_mm": 200.0})
+
+
+def test_the_controller_refuses_a_reset_outside_its_own_box_and_the_pc_stops():
+    from peg_torchrl.robot import ControllerLink, LinkConfig
+    from peg_torchrl.robot.protocol import Status
+
+    config = EmulatorConfig(port=0, watchdog_periods=100, workspace_xy_mm=0.5)
+    with RobotEmulator(task_config(), config) as emu:
+        with ControllerLink("127.0.0.1", emu.address[1], 0.01, LinkConfig(**LOOSE)) as link:
+            link.start()
+            st = link.exchange(Mode.RESET, start_pose=(0.0, 0.0, 1.0e3, 0.0, 0.0, 0.0))
+            assert st.status & Status.LIMIT_HIT and st.state != ControllerState.READY
+            assert emu.counts["reset_refused"] == 1
+        env = hw_env(emu.address[1])  # the PC allows ±5 mm, the controller ±0.5 mm
+        try:
+            with pytest.raises(ControllerRefused, match=r"refused the RESET target .*\(LIMIT_HIT\)"):
+                for _ in range(20):  # a start beyond 0.5 mm comes within a few draws
+                    env.reset()
+        finally:
+            env.close()

@@ -67,6 +67,7 @@ class HardwareEnv(EnvBase):
         dt = config.episode.control_timestep_s
         self.link = ControllerLink(host, port, dt, from_mapping(LinkConfig, link, "link"))
         self.safety = SafetyFilter(from_mapping(SafetyConfig, safety, "safety"), dt)
+        self.safety.config.check_start_distribution(config.start.xy_range_mm, config.start.height_mm)
         self.wrench_mapping = WrenchMapping(config.actions, dt)
         self._discrete = config.actions.mode == "discrete"
         self.rules = EpisodeRules(config)
@@ -95,12 +96,22 @@ class HardwareEnv(EnvBase):
                            "its watchdog time, 3 periods on the emulator): it holds; safe-stop sent")
 
     def _move_to_start(self, pose: list) -> State:
+        outside = self.safety.config.pose_outside(pose)
+        if outside is not None:  # a RESET is a planned motion: never outside the guarded box
+            raise SafetyStop("reset_target", f"RESET target {np.round(pose, 3).tolist()} (mm, deg) refused "
+                             f"before it was sent: {outside}")
         timeout = self.link.config.reset_timeout_s
         deadline = time.monotonic() + timeout
         while True:
             st = self.link.exchange(Mode.RESET, start_pose=pose)
             if st.status & Status.ESTOP:
                 self._check_reply(st, "reset")
+            if st.status & Status.LIMIT_HIT and st.state != ControllerState.READY:
+                self.link.safe_stop()
+                target = np.round(pose, 3).tolist()
+                raise ControllerRefused(f"the controller refused the RESET target {target} (mm, deg) as "
+                                        "outside its own limits (LIMIT_HIT): check env.task.start against "
+                                        "the cell; safe-stop sent")
             if st.state == ControllerState.READY and st.status & Status.AT_START:
                 return st
             if time.monotonic() > deadline:

@@ -9,8 +9,9 @@ field, the value and what was expected, when the config is loaded. Units are in 
 from __future__ import annotations
 
 import ipaddress
+import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Optional
 
 from peg_torchrl.bounds import bounded, require, validate
 
@@ -116,3 +117,29 @@ class SafetyConfig:
                     f"in (0, {robot}={bound:g}]: a limit above the robot maximum is refused")
         require(self.workspace_z_min_mm < self.workspace_z_max_mm, "safety.workspace_z_min_mm",
                 self.workspace_z_min_mm, f"< workspace_z_max_mm={self.workspace_z_max_mm} mm")
+
+    def pose_outside(self, pose) -> Optional[str]:
+        """Why a tip pose ``[x, y, z (mm), roll, pitch, yaw (deg)]`` (hole frame) lies outside
+        the workspace box, or ``None`` inside it (non-finite values are outside)."""
+        if len(pose) != 6 or not all(math.isfinite(v) for v in pose):
+            return f"pose {list(pose)} is not 6 finite values"
+        x, y, z = pose[:3]
+        w = self.workspace_xy_mm
+        if abs(x) > w or abs(y) > w:
+            return f"x, y = ({x:g}, {y:g}) mm lie outside safety.workspace_xy_mm=±{w:g} mm"
+        if not self.workspace_z_min_mm <= z <= self.workspace_z_max_mm:
+            return (f"z = {z:g} mm lies outside [safety.workspace_z_min_mm={self.workspace_z_min_mm:g}, "
+                    f"safety.workspace_z_max_mm={self.workspace_z_max_mm:g}] mm")
+        return None
+
+    def check_start_distribution(self, xy_range_mm: float, height_mm: float,
+                                 error: type[Exception] = ValueError) -> None:
+        """Every start pose the task can draw (x, y within ``±xy_range_mm``, z at
+        ``height_mm``) lies in the workspace box; else ``error`` names the start setting."""
+        require(xy_range_mm <= self.workspace_xy_mm, "task.start.xy_range_mm", xy_range_mm,
+                f"<= safety.workspace_xy_mm={self.workspace_xy_mm:g} mm (every RESET target inside the "
+                "guarded box)", error)
+        require(self.workspace_z_min_mm <= height_mm <= self.workspace_z_max_mm, "task.start.height_mm",
+                height_mm, f"in [safety.workspace_z_min_mm={self.workspace_z_min_mm:g}, "
+                f"safety.workspace_z_max_mm={self.workspace_z_max_mm:g}] mm (every RESET target inside the "
+                "guarded box)", error)
