@@ -440,3 +440,24 @@ def test_the_controller_refuses_a_reset_outside_its_own_box_and_the_pc_stops():
                     env.reset()
         finally:
             env.close()
+
+
+def test_a_controller_that_clamps_the_command_stops_the_pc_at_once():
+    """The controller's own limit (5 N) below the PC's (20 N): its first LIMIT_HIT reply ends
+    the episode with a safe-stop naming it, instead of running on."""
+    config = EmulatorConfig(port=0, watchdog_periods=100, robot_max_force_n=5.0)
+    with RobotEmulator(task_config(), config) as emu:
+        env = hw_env(emu.address[1], mode="wrench", transforms=False)
+        try:
+            td, steps = env.reset(), 0
+            while steps < 40:
+                td.set("action", torch.tensor([0.0, 0.0, -10.0, 0.0, 0.0, 0.0]))
+                td, steps = env.step(td), steps + 1
+                if td["next", "done"].item():
+                    break
+                td = td["next"]
+            assert steps < 10, "the PC ran on after the controller's LIMIT_HIT"
+            assert any("LIMIT_HIT" in s for s in env.safety_stops), env.safety_stops
+            assert emu.counts["safe_stop"] >= 1 and env.safety.counts["stop_controller_limit"] == 1
+        finally:
+            env.close()

@@ -241,6 +241,32 @@ def test_measured_force_and_torque_limits_stop():
     assert f.stats()["stops"] == {"measured_force": 2, "measured_torque": 1}
 
 
+def test_the_controllers_reply_is_checked_against_what_was_sent():
+    f = SafetyFilter(SafetyConfig(), 0.01)
+    sent = (0.0, 0.0, -10.0, 0.0, 0.0, 0.0)
+    f.check_reply(sent, (0.0, 0.0, -10.2, 0.0, 0.0, 0.01), limit_hit=False)  # within tolerance
+    with pytest.raises(SafetyStop, match=r"applied Fz -100 where -10 was sent \(tolerance 0.5\)"):
+        f.check_reply(sent, (0.0, 0.0, -100.0, 0.0, 0.0, 0.0), limit_hit=False)
+    with pytest.raises(SafetyStop, match="applied Mx"):
+        f.check_reply(sent, (0.0, 0.0, -10.0, math.nan, 0.0, 0.0), limit_hit=False)
+    with pytest.raises(SafetyStop, match="LIMIT_HIT"):
+        f.check_reply(sent, sent, limit_hit=True)
+    assert f.stats()["stops"] == {"applied_wrench": 2, "controller_limit": 1}
+
+
+def test_reset_targets_and_start_distributions_against_the_workspace():
+    c = SafetyConfig()
+    assert c.pose_outside((1.0, -1.0, 1.0, 2.0, 2.0, 0.0)) is None
+    assert "workspace_xy_mm" in c.pose_outside((-130.0, 119.0, 500.0, 0.0, 0.0, 0.0))
+    assert "workspace_z_max_mm" in c.pose_outside((0.0, 0.0, 500.0, 0.0, 0.0, 0.0))
+    assert "finite" in c.pose_outside((math.inf, 0.0, 1.0, 0.0, 0.0, 0.0))
+    c.check_start_distribution(1.0, 1.0)
+    with pytest.raises(ValueError, match="task.start.xy_range_mm=1000000.0 is invalid"):
+        c.check_start_distribution(1e6, 1.0)
+    with pytest.raises(ValueError, match="task.start.height_mm=500.0 is invalid"):
+        c.check_start_distribution(1.0, 500.0)
+
+
 def test_non_finite_wrench_is_refused():
     f = SafetyFilter(SafetyConfig(), 0.01)
     with pytest.raises(ValueError, match="expected 6 finite numbers"):

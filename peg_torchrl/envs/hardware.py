@@ -188,6 +188,12 @@ class HardwareEnv(EnvBase):
             if st.state not in (ControllerState.RUNNING, ControllerState.FAULT):
                 raise ControllerRefused(f"the controller refused RUN (state {st.state.name}, status "
                                         f"{st.status!r}); reset to re-arm it")
+            try:  # the controller's own warnings stop the PC too
+                self.safety.check_reply(sent, st.applied_wrench, bool(st.status & Status.LIMIT_HIT))
+            except SafetyStop as e:
+                self.link.safe_stop()
+                self.safety_stops.append(str(e))
+                stopped = str(e)
         fault = stopped is not None or bool(st.status & Status.FAULT) or st.state == ControllerState.FAULT
         if fault and stopped is None:
             self.controller_faults += 1

@@ -82,7 +82,9 @@ class SafetyConfig:
     [``workspace_z_min_mm``, ``workspace_z_max_mm``], hole frame): on its faces the force
     pushing further out is zeroed; more than ``workspace_stop_margin_mm`` outside it, safe-stop.
     Measured wrench: a force norm above ``max_measured_force_n`` or a torque norm above
-    ``max_measured_torque_nm`` at the wrist triggers safe-stop.
+    ``max_measured_torque_nm`` at the wrist triggers safe-stop. The controller's reply: a
+    ``LIMIT_HIT``, or an applied wrench more than ``applied_force_tolerance_n`` /
+    ``applied_torque_tolerance_nm`` from the sent one on an axis, triggers safe-stop.
     No limit may exceed the robot's configured maximum (``robot_max_force_n``,
     ``robot_max_torque_nm``): such a config is refused at load.
     """
@@ -101,6 +103,8 @@ class SafetyConfig:
     workspace_stop_margin_mm: float = bounded(2.0, ge=0, unit="mm")
     max_measured_force_n: float = bounded(60.0, gt=0, unit="N")
     max_measured_torque_nm: float = bounded(3.0, gt=0, unit="N·m")
+    applied_force_tolerance_n: float = bounded(0.5, ge=0, unit="N", note="applied vs sent, per axis")
+    applied_torque_tolerance_nm: float = bounded(0.05, ge=0, unit="N·m", note="applied vs sent, per axis")
 
     def __post_init__(self) -> None:
         validate(self, "safety")

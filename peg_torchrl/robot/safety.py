@@ -100,6 +100,22 @@ class SafetyFilter:
                                     f"the workspace box x, y in ±{c.workspace_xy_mm:g} mm, z in "
                                     f"[{c.workspace_z_min_mm:g}, {c.workspace_z_max_mm:g}] mm")
 
+    def check_reply(self, sent: Sequence[float], applied: Sequence[float], limit_hit: bool) -> None:
+        """Raise :class:`SafetyStop` when the controller says it did not apply what was sent:
+        ``LIMIT_HIT`` (it clamped the command to its own limits), or an applied wrench that
+        differs from the sent one by more than ``applied_force_tolerance_n`` /
+        ``applied_torque_tolerance_nm`` on an axis (a controller that is not doing what the
+        PC's safety argument assumes)."""
+        c = self.config
+        if limit_hit:
+            self._stop("controller_limit", "the controller reports LIMIT_HIT: it clamped the command "
+                                           f"{[round(v, 4) for v in sent]} to its own limits")
+        for i in range(6):
+            tolerance = c.applied_force_tolerance_n if i < 3 else c.applied_torque_tolerance_nm
+            if not abs(applied[i] - sent[i]) <= tolerance:  # also catches NaN
+                self._stop("applied_wrench", f"the controller applied {AXES[i]} {applied[i]:+.4g} where "
+                                             f"{sent[i]:+.4g} was sent (tolerance {tolerance:g})")
+
     def _stop(self, kind: str, message: str) -> None:
         self._event(f"stop_{kind}", f"SAFE-STOP: {message}", logging.ERROR)
         self.stops.append(message)
