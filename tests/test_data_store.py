@@ -331,8 +331,11 @@ def test_each_damage_gets_one_clear_error_and_changes_nothing(dataset, copy, dam
     elif damage == "missing_steps_dir":
         shutil.rmtree(steps_dir)
     before = tree_digest(copy)
-    err = _load_error(copy)
     where = str(copy / file.replace("steps", meta["steps_dir"], 1))
+    if damage in ("nan", "not_one_hot"):  # a changed file: its checksum says so first
+        err = _load_error(copy)
+        assert err.file == where and err.field == field and "SHA-256" in err.problem, str(err)
+    err = _load_error(copy, verify=False)  # the value checks, for a dataset read without checksums
     assert err.file == where and err.field == field and words in err.problem, str(err)
     assert where in str(err)
     # Nothing is modified by the failed load, nor by a failed append.
@@ -363,6 +366,35 @@ def test_loading_only_reads_even_when_tensordicts_header_lies(dataset, copy):
         before, stamps = tree_digest(copy), _mtimes(copy)
         _ = read_demos(copy).steps
     assert tree_digest(copy) == before and _mtimes(copy) == stamps
+
+
+@pytest.mark.parametrize("damage", ["mantissa_bit", "pose_times_2_64", "zeroed_commanded_wrench"])
+def test_finite_corruption_is_found_by_the_checksums_and_never_topped_up(copy, tmp_path, damage):
+    """Corruption that leaves finite values passes every value check; the per-file SHA-256
+    recorded at append finds it, names the file and field, and a top-up refuses to start."""
+    from peg_torchrl.collection import ensure_demos
+
+    meta = json.loads((copy / "meta.json").read_text())
+    assert set(meta["steps_sha256"]) == {".".join(k) if isinstance(k, tuple) else k for k in FIELDS}
+    steps_dir, n = copy / meta["steps_dir"], meta["n_steps"]
+    field, file = {"mantissa_bit": ("wrench", "wrench.memmap"), "pose_times_2_64": ("pose", "pose.memmap"),
+                   "zeroed_commanded_wrench": ("commanded_wrench", "commanded_wrench.memmap")}[damage]
+    m = _memmap(steps_dir / file, np.float32, (n, 6))
+    if damage == "mantissa_bit":
+        m.view(np.uint32)[7, 2] ^= 1 << 3
+    elif damage == "pose_times_2_64":
+        m[7, 0] *= np.float32(2.0**64)
+    else:
+        m[:] = 0.0
+    m.flush()
+    assert np.isfinite(np.asarray(m)).all()
+    before = tree_digest(copy)
+    err = _load_error(copy)
+    assert err.file == str(steps_dir / file) and err.field == field and "SHA-256" in err.problem, str(err)
+    with pytest.raises(DemoDataError, match="SHA-256"):
+        ensure_demos(copy, len(meta["episodes"]) + 1, seed=0, progress=False, **TASK)
+    assert tree_digest(copy) == before  # no top-up, no leftovers
+    assert read_demos(copy, verify=False).n_episodes == len(meta["episodes"])  # the explicit opt-out
 
 
 @pytest.mark.parametrize("edit, field, words", [

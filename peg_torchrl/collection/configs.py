@@ -43,6 +43,7 @@ class ScriptedDemosConfig:
     label: str = bounded("executed", choices=LABELS)
     only_success: bool = True
     max_attempts: Optional[int] = None
+    verify: bool = True  # check the files' SHA-256 at load (false: read a dataset known to be altered)
 
 
 @dataclass
@@ -57,6 +58,7 @@ class TeleopDemosConfig:
     max_ticks: Optional[int] = None
     mapping: CommandMappingConfig = field(default_factory=CommandMappingConfig)
     labeller: LabellerConfig = field(default_factory=LabellerConfig)
+    verify: bool = True  # check the files' SHA-256 at load
 
 
 KeyboardDeviceConfig = signature_config(

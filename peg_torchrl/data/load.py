@@ -48,11 +48,12 @@ def _env_config(env):
 
 
 def read_demos(path, *, env=None, clearance_um: Optional[float] = None,
-               control_timestep_s: Optional[float] = None) -> Demos:
+               control_timestep_s: Optional[float] = None, verify: bool = True) -> Demos:
     """Read and validate a dataset (raw steps, in memory).
 
     ``env`` (the task's TorchRL env) or ``clearance_um``/``control_timestep_s`` give what
-    the dataset must match. Raises :class:`DemoDataError` naming the file, the field and
+    the dataset must match; ``verify=False`` skips the files' checksums
+    (:meth:`DemoStore.read`). Raises :class:`DemoDataError` naming the file, the field and
     the problem.
     """
     store = DemoStore(path)
@@ -68,7 +69,7 @@ def read_demos(path, *, env=None, clearance_um: Optional[float] = None,
             raise DemoDataError(store.meta_file, name, f"the dataset was recorded with {meta[name]:g} "
                                 f"{unit}, the env in use has {want:g} {unit}: record demonstrations for "
                                 "this env")
-    return Demos(str(store.path), meta, store.read(meta))
+    return Demos(str(store.path), meta, store.read(meta, verify=verify))
 
 
 def transform_settings(env) -> dict:
@@ -120,7 +121,7 @@ def load_demos(path, *, env=None, clearance_um: Optional[float] = None, window: 
                eps: Optional[float] = None, history: Optional[int] = None,
                obs_keys: Optional[Sequence[str]] = None, batch_size: Optional[int] = None,
                sampler: Optional[Sampler] = None, transform: bool = True,
-               device: str = "cpu") -> TensorDictReplayBuffer:
+               device: str = "cpu", verify: bool = True) -> TensorDictReplayBuffer:
     """Load a dataset as a replay buffer of transitions ready for the discriminator and BC.
 
     The dataset is validated (keys, shapes, dtypes, finiteness, schema version, clearance
@@ -128,14 +129,15 @@ def load_demos(path, *, env=None, clearance_um: Optional[float] = None, window: 
     false, windowed with the transforms of ``env`` (its ``window``, ``eps``, ``history``,
     ``obs_keys``; explicit arguments win; defaults without an env). The buffer is
     read-only (``ImmutableDatasetWriter``) and samples ``batch_size`` transitions with
-    ``sampler`` (uniform by default). Raises :class:`DemoDataError` on a bad dataset.
+    ``sampler`` (uniform by default); ``verify=False`` skips the files' checksums. Raises
+    :class:`DemoDataError` on a bad dataset.
 
     Example:
         >>> env = make_env(seed=0, clearance_um=6.0)
         >>> rb = load_demos("data/demos/scripted", env=env, batch_size=256)
         >>> batch = rb.sample()   # observation [256, 16, 12], action [256, 4], ...
     """
-    demos = read_demos(path, env=env, clearance_um=clearance_um)
+    demos = read_demos(path, env=env, clearance_um=clearance_um, verify=verify)
     steps = demos.steps
     if transform:
         settings = transform_settings(env) if env is not None else {}

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import hashlib
 import json
 import math
 import os
@@ -62,6 +63,19 @@ class DemoDataError(ValueError):
 
 def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+def field_checksums(steps_dir) -> dict[str, str]:
+    """SHA-256 of every field file of a steps directory, by field name (``next.reward``):
+    written into ``meta.json`` (``steps_sha256``) by each append, checked by each load."""
+    out = {}
+    for key in FIELDS:
+        digest = hashlib.sha256()
+        with open(field_file(steps_dir, key), "rb") as f:
+            for block in iter(lambda f=f: f.read(1 << 20), b""):
+                digest.update(block)
+        out[key_name(key)] = digest.hexdigest()
+    return out
 
 
 def read_fields(steps_dir, n: int) -> TensorDict:
@@ -210,6 +224,12 @@ def check_meta(meta: Any, file) -> dict:
     if episodes and not (isinstance(steps_dir, str) and steps_dir.startswith(_STEPS_PREFIX)
                          and "/" not in steps_dir and "\\" not in steps_dir):
         fail("steps_dir", f"{steps_dir!r}, expected the name of a {_STEPS_PREFIX}* directory")
+    sums = meta.get("steps_sha256")
+    if sums is not None:
+        names = sorted(key_name(k) for k in FIELDS)
+        if not (isinstance(sums, dict) and sorted(sums) == names
+                and all(isinstance(v, str) and len(v) == 64 for v in sums.values())):
+            fail("steps_sha256", f"expected a SHA-256 (64 hex digits) for each of the fields {names}")
     return meta
 
 
@@ -317,9 +337,14 @@ class DemoStore:
         """Per-episode records of ``meta.json`` (start, length, seed, success, ...)."""
         return self.read_meta()["episodes"]
 
-    def read(self, meta: Optional[dict] = None) -> TensorDict:
+    def read(self, meta: Optional[dict] = None, verify: bool = True) -> TensorDict:
         """All steps ``[N]``, validated against ``meta.json``, copied into memory (the files
-        are only read). Raises :class:`DemoDataError` naming the file and field at fault."""
+        are only read). Raises :class:`DemoDataError` naming the file and field at fault.
+
+        ``verify``: check every field file against the SHA-256 the last append recorded
+        (``steps_sha256``; a dataset written before checksums has none to check), so that a
+        corruption that leaves finite values (a flipped mantissa bit, a zeroed field) is
+        found; ``False`` skips it (callers record that they did)."""
         meta = self.read_meta() if meta is None else meta
         if not meta["episodes"]:
             raise DemoDataError(self.meta_file, "episodes", "empty: the dataset holds no episode yet")
@@ -336,6 +361,15 @@ class DemoStore:
             if size != expected:
                 raise DemoDataError(file, key_name(key), f"{size} bytes, expected {expected} ({n} steps of "
                                     f"{dtype_name(dtype)} {list(shape)}): the file is truncated or damaged")
+        recorded = meta.get("steps_sha256") if verify else None
+        if recorded is not None:
+            for name, digest in field_checksums(steps_dir).items():
+                if digest != recorded.get(name):
+                    key = next(k for k in FIELDS if key_name(k) == name)
+                    raise DemoDataError(field_file(steps_dir, key), name, "its SHA-256 differs from the "
+                                        "one meta.json recorded (steps_sha256): the file changed after it "
+                                        "was written (a flipped bit, an edit); record the dataset again, "
+                                        "or read it with verify=False (demos.verify=false) to use it anyway")
         steps = read_fields(steps_dir, n)
         validate_steps(steps, steps_dir, meta["episodes"], file_of=lambda key: field_file(steps_dir, key))
         return steps
@@ -366,6 +400,7 @@ class DemoStore:
             tmp = self.path / f"{_TMP_PREFIX}{name}-{uuid.uuid4().hex[:8]}"
             full.memmap(prefix=tmp)
             _fsync_tree(tmp)
+            checksums = field_checksums(tmp)
             os.rename(tmp, self.path / name)
             length = episode.batch_size[0]
             success = bool(episode.get(("next", "terminated"))[-1])
@@ -381,7 +416,7 @@ class DemoStore:
             }
             old_dir = meta["steps_dir"]
             new_meta = dict(meta, generation=generation, steps_dir=name, n_steps=meta["n_steps"] + length,
-                            episodes=[*meta["episodes"], record], updated_utc=_now())
+                            episodes=[*meta["episodes"], record], steps_sha256=checksums, updated_utc=_now())
             self._write_meta(new_meta)
             if old_dir is not None:
                 _remove_tree(self.path / old_dir)

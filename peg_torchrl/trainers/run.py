@@ -71,7 +71,10 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
                      expert={k: v for k, v in expert.items() if k != "epsilon"},
                      only_success=cfg.demos.only_success, max_attempts=cfg.demos.max_attempts,
                      label=cfg.demos.label, progress=cfg.progress)
-    meta = read_demos(path, env=env).meta
+    verify = bool(cfg.demos.get("verify", True))
+    if not verify:
+        warnings.warn(f"{path}: demos.verify=false: the files' checksums are not checked", stacklevel=2)
+    meta = read_demos(path, env=env, verify=verify).meta
     if expert is not None and meta.get("source") == "scripted":
         recorder = meta.get("recorder") or {}
         recorded = recorder.get("settings")
@@ -105,7 +108,7 @@ def prepare_demos(cfg: DictConfig, env, base_dir: Optional[Path] = None):
     if not any(ep.get("success") for ep in meta["episodes"]):
         raise DemoDataError(path / "meta.json", "episodes", f"none of the {len(meta['episodes'])} "
                             "demonstrations inserts the peg: expected at least one successful episode")
-    return load_demos(path, env=env)[:], path
+    return load_demos(path, env=env, verify=verify)[:], path
 
 
 def _releases(versions: dict) -> str:
