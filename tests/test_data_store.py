@@ -398,6 +398,35 @@ def test_finite_corruption_is_found_by_the_checksums_and_never_topped_up(copy, t
 
 
 @pytest.mark.parametrize("edit, field, words", [
+    (lambda m: m.update(task="a string"), "task", "expected a JSON object"),
+    (lambda m: m["recorder"].update(settings=[]), "recorder.settings", "expected a JSON object"),
+    (lambda m: m["episodes"][1].update(attempt=float("nan")), None, "not valid JSON"),
+    (lambda m: m["episodes"][1].update(attempt=-2), "episodes[1].attempt", "expected an integer >= 0"),
+    (lambda m: m["episodes"][0].update(insertion_time_s="fast"), "episodes[0].insertion_time_s", "a number"),
+    (lambda m: m.update(extra=[[[[[[[[[[1]]]]]]]]]]), None, "nested deeper than 8 levels"),
+])
+def test_every_meta_field_is_checked_before_anything_is_read_or_appended(copy, edit, field, words):
+    from peg_torchrl.collection import ensure_demos
+
+    meta = json.loads((copy / "meta.json").read_text())
+    edit(meta)
+    (copy / "meta.json").write_text(json.dumps(meta))
+    before = tree_digest(copy)
+    err = _load_error(copy)
+    assert err.field == field and words in err.problem, str(err)
+    with pytest.raises(DemoDataError):  # the top-up refuses before appending anything
+        ensure_demos(copy, len(meta["episodes"]) + 2, seed=0, progress=False, **TASK)
+    assert tree_digest(copy) == before and not [p for p in copy.iterdir() if p.name.startswith(".tmp")]
+
+
+def test_a_meta_nested_100000_deep_is_one_error_not_a_recursion(copy):
+    text = (copy / "meta.json").read_text()
+    (copy / "meta.json").write_text(text[:-1] + ', "deep": ' + "[" * 100_000 + "]" * 100_000 + "}")
+    err = _load_error(copy)
+    assert "nested too deeply" in err.problem or "nested deeper" in err.problem, str(err)
+
+
+@pytest.mark.parametrize("edit, field, words", [
     (lambda s: s.set("pose", s["pose"][:, :5]), "pose", "shape"),
     (lambda s: s.set("action", s["action"].float()), "action", "dtype float32, expected int64"),
     (lambda s: s.exclude("command"), "command", "missing"),

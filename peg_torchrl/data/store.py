@@ -181,10 +181,57 @@ def validate_steps(steps: TensorDictBase, where, episodes: Optional[list] = None
                             f"meta.json's {listed}: the dataset is damaged")
 
 
+#: The largest ``meta.json`` read (a dataset of 10⁵ episodes needs about 20 MB).
+MAX_META_BYTES = 64 * 2**20
+#: The deepest nesting a ``meta.json`` may have (the task config is 3 levels deep).
+MAX_META_DEPTH = 8
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is no JSON number")
+
+
+def _depth(value: Any, limit: int) -> int:
+    """Nesting depth of a JSON value, counted up to ``limit + 1`` (no recursion)."""
+    deepest, stack = 0, [(value, 0)]
+    while stack:
+        item, depth = stack.pop()
+        deepest = max(deepest, depth)
+        if deepest > limit:
+            return deepest
+        if isinstance(item, dict):
+            stack.extend((v, depth + 1) for v in item.values())
+        elif isinstance(item, list):
+            stack.extend((v, depth + 1) for v in item)
+    return deepest
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+#: Optional per-episode fields and what each must hold.
+_EPISODE_FIELDS = {
+    "seed": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool) and v >= 0),
+             "an integer >= 0 or null"),
+    "attempt": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool) and v >= 0),
+                "an integer >= 0 or null"),
+    "success": (lambda v: isinstance(v, bool), "true or false"),
+    "insertion_time_s": (lambda v: v is None or (_is_number(v) and v >= 0), "a number >= 0 or null"),
+    "recorded_utc": (lambda v: isinstance(v, str), "a string"),
+    "source": (lambda v: isinstance(v, str), "a string"),
+}
+
+
 def check_meta(meta: Any, file) -> dict:
-    """Validate a parsed ``meta.json``; returns it. Raises :class:`DemoDataError`."""
+    """Validate a parsed ``meta.json`` whole, optional fields included (types, finite
+    numbers, ranges, nesting depth); returns it. Raises :class:`DemoDataError` before
+    anything reads the steps or appends to them."""
     def fail(field, problem):
         raise DemoDataError(file, field, problem)
+
+    if _depth(meta, MAX_META_DEPTH) > MAX_META_DEPTH:
+        fail(None, f"nested deeper than {MAX_META_DEPTH} levels: not the meta.json peg-collect writes")
 
     if not isinstance(meta, dict):
         fail(None, f"holds a {type(meta).__name__}, expected a JSON object")
@@ -215,8 +262,11 @@ def check_meta(meta: Any, file) -> dict:
         if not isinstance(ep, dict) or ep.get("index") != i or ep.get("start") != start:
             fail(f"episodes[{i}]", f"{ep!r}, expected index {i} starting at step {start}")
         length = ep.get("length")
-        if not isinstance(length, int) or length < 1:
+        if not isinstance(length, int) or isinstance(length, bool) or length < 1:
             fail(f"episodes[{i}].length", f"{length!r}, expected an integer >= 1")
+        for name, (ok, expected) in _EPISODE_FIELDS.items():
+            if name in ep and not ok(ep[name]):
+                fail(f"episodes[{i}].{name}", f"{ep[name]!r}, expected {expected}")
         start += length
     if start != meta["n_steps"]:
         fail("n_steps", f"{meta['n_steps']}, but the episodes add up to {start} steps")
@@ -224,6 +274,23 @@ def check_meta(meta: Any, file) -> dict:
     if episodes and not (isinstance(steps_dir, str) and steps_dir.startswith(_STEPS_PREFIX)
                          and "/" not in steps_dir and "\\" not in steps_dir):
         fail("steps_dir", f"{steps_dir!r}, expected the name of a {_STEPS_PREFIX}* directory")
+    for name in ("task", "recorder", "units", "fields", "simulator_versions"):
+        if meta.get(name) is not None and not isinstance(meta[name], dict):
+            fail(name, f"a {type(meta[name]).__name__}, expected a JSON object")
+    task = meta.get("task")
+    if task is not None:
+        for group, values in task.items():
+            if not isinstance(values, dict):
+                fail(f"task.{group}", f"a {type(values).__name__}, expected a JSON object of settings")
+    recorder = meta.get("recorder")
+    if recorder is not None:
+        if recorder.get("settings") is not None and not isinstance(recorder["settings"], dict):
+            fail("recorder.settings", f"a {type(recorder['settings']).__name__}, expected a JSON object")
+        if "label" in recorder and not isinstance(recorder["label"], str):
+            fail("recorder.label", f"{recorder['label']!r}, expected a string")
+    seed = meta.get("seed")
+    if seed is not None and not (isinstance(seed, int) and not isinstance(seed, bool)):
+        fail("seed", f"{seed!r}, expected an integer or null")
     sums = meta.get("steps_sha256")
     if sums is not None:
         names = sorted(key_name(k) for k in FIELDS)
@@ -323,11 +390,18 @@ class DemoStore:
                 raise DemoDataError(self.path, None, "empty directory, expected a dataset "
                                     f"({META_FILE} and {_STEPS_PREFIX}*/) as peg-collect writes")
             raise DemoDataError(self.meta_file, None, "missing: not a peg-torchrl dataset directory")
+        size = self.meta_file.stat().st_size
+        if size > MAX_META_BYTES:
+            raise DemoDataError(self.meta_file, None, f"{size} bytes, expected at most {MAX_META_BYTES}: "
+                                "not the meta.json peg-collect writes")
         try:
-            meta = json.loads(self.meta_file.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            meta = json.loads(self.meta_file.read_text(encoding="utf-8"), parse_constant=_no_constant)
+        except (json.JSONDecodeError, UnicodeDecodeError, ValueError) as e:
             raise DemoDataError(self.meta_file, None,
                                 f"is not valid JSON ({e}): truncated or damaged") from None
+        except RecursionError:
+            raise DemoDataError(self.meta_file, None, "is nested too deeply to be the meta.json peg-collect "
+                                "writes") from None
         return check_meta(meta, self.meta_file)
 
     def __len__(self) -> int:
