@@ -41,6 +41,7 @@ from peg_torchrl.bounds import bounded, validate
 from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
 from peg_torchrl.robot.config import check_host, check_port
 from peg_torchrl.robot.protocol import (
+    RECEIVE_BUDGET,
     ZERO6,
     Command,
     ControllerState,
@@ -205,7 +206,9 @@ class RobotEmulator(Serving):
                 self.state = ControllerState.IDLE
 
     def _drain(self) -> None:
-        while True:
+        """Handle the waiting datagrams, at most :data:`RECEIVE_BUDGET`, with the watchdog
+        checked between them: a flood of junk never delays a watchdog hold."""
+        for _ in range(RECEIVE_BUDGET):
             try:
                 data, addr = self.sock.recvfrom(4096)
             except (BlockingIOError, InterruptedError):
@@ -216,6 +219,7 @@ class RobotEmulator(Serving):
                 continue
             self.counts["received"] += 1
             self._handle(data, addr)
+            self._check_watchdog()
 
     def _handle(self, data: bytes, addr) -> None:
         c = self.counts

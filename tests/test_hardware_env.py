@@ -461,3 +461,33 @@ def test_a_controller_that_clamps_the_command_stops_the_pc_at_once():
             assert emu.counts["safe_stop"] >= 1 and env.safety.counts["stop_controller_limit"] == 1
         finally:
             env.close()
+
+
+def test_a_flood_of_junk_cannot_hold_the_emulators_watchdog():
+    """300 junk datagrams queued at a running emulator whose PC fell silent: one receive
+    pass handles at most RECEIVE_BUDGET of them and checks the watchdog between them, so the
+    hold comes on time however long the flood lasts (real sockets, the emulator's loop driven
+    by hand)."""
+    from peg_torchrl.robot.protocol import RECEIVE_BUDGET, Command
+
+    emu = RobotEmulator(task_config(), EmulatorConfig(port=0))  # not serving: driven by hand
+    pc = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    pc.bind(("127.0.0.1", 0))
+    try:
+        for seq, mode in enumerate((Mode.START_LINK, Mode.RESET, Mode.RUN), start=1):
+            pose = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0) if mode == Mode.RESET else (0.0,) * 6
+            pc.sendto(encode_command(Command(seq=seq, mode=mode, start_pose=pose)), emu.address)
+            time.sleep(0.02)
+            emu._drain()
+        assert emu.state == ControllerState.RUNNING
+        for _ in range(300):
+            pc.sendto(bytes(132), emu.address)
+        time.sleep(0.05)
+        emu.events.last_command_ns = time.monotonic_ns() - 10 * emu.watchdog_ns  # the PC fell silent
+        received = emu.counts["received"]
+        emu._drain()
+        assert emu.counts["received"] - received == RECEIVE_BUDGET  # a bounded pass
+        assert emu.state == ControllerState.WATCHDOG_HOLD and emu.counts["watchdog_trips"] == 1
+    finally:
+        pc.close()
+        emu.sock.close()

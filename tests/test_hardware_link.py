@@ -276,6 +276,26 @@ def test_reply_polling_setting_is_validated_and_lock_step_does_not_poll(monkeypa
         link.start()
         drains = []
         drain = link._drain
-        monkeypatch.setattr(link, "_drain", lambda seq: drains.append(seq) or drain(seq))
+        monkeypatch.setattr(link, "_drain",
+                            lambda seq, deadline_ns=None: drains.append(seq) or drain(seq, deadline_ns))
         link.exchange(Mode.HOLD)
         assert len(drains) <= 3  # lock-step waits in select: a read or two, no polling loop
+
+
+def test_a_flood_of_junk_cannot_hold_the_pcs_receive_loop_past_its_deadline():
+    """300 junk datagrams queued from the controller's own address (what a flood keeps up):
+    one receive pass reads at most RECEIVE_BUDGET of them before it looks at its deadline,
+    so the watchdog's deadline is checked while the flood goes on, on real sockets."""
+    from peg_torchrl.robot.protocol import RECEIVE_BUDGET
+
+    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, lockstep()) as link:
+        link.start()
+        ctl.silent.set()
+        for _ in range(300):
+            ctl.sock.sendto(bytes(212), link.local_address)
+        time.sleep(0.05)
+        before = sum(link.stats.malformed.values())
+        assert link._drain(seq=10**6, deadline_ns=time.monotonic_ns()) is None
+        assert sum(link.stats.malformed.values()) - before == 0  # the deadline had passed: no read
+        link._drain(seq=10**6, deadline_ns=time.monotonic_ns() + 10**9)
+        assert sum(link.stats.malformed.values()) - before == RECEIVE_BUDGET  # a bounded pass

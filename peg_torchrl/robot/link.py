@@ -34,6 +34,7 @@ from typing import Optional
 from peg_torchrl.robot.config import LinkConfig, check_host, check_port
 from peg_torchrl.robot.machine import cpu_steal_s
 from peg_torchrl.robot.protocol import (
+    RECEIVE_BUDGET,
     ZERO6,
     Command,
     Mode,
@@ -233,10 +234,14 @@ class ControllerLink:
             return None
         return st
 
-    def _drain(self, seq: int) -> Optional[State]:
-        """Read every waiting datagram; return the reply to ``seq`` if one is among them."""
+    def _drain(self, seq: int, deadline_ns: Optional[int] = None) -> Optional[State]:
+        """Read the waiting datagrams, at most :data:`RECEIVE_BUDGET` and not past
+        ``deadline_ns``; return the reply to ``seq`` if one is among them. A flood of junk
+        therefore never holds the caller beyond its deadline (the watchdog's)."""
         found = None
-        while True:
+        for _ in range(RECEIVE_BUDGET):
+            if deadline_ns is not None and found is None and time.monotonic_ns() >= deadline_ns:
+                return found
             try:
                 data, addr = self.sock.recvfrom(4096)
             except (BlockingIOError, InterruptedError):
@@ -250,6 +255,7 @@ class ControllerLink:
                 self._last_reply_seq = st.seq
                 found = st
                 # keep reading: duplicates already queued are counted now, not in the next step
+        return found
 
     def _wait_reply(self, seq: int, deadline_ns: int) -> Optional[State]:
         if self.config.realtime and self._spin_ns:
@@ -257,11 +263,11 @@ class ControllerLink:
             # select costs a scheduler round trip (long on a virtual machine)
             end = min(deadline_ns, time.monotonic_ns() + self._spin_ns)
             while time.monotonic_ns() < end:
-                st = self._drain(seq)
+                st = self._drain(seq, deadline_ns)
                 if st is not None:
                     return st
         while True:
-            st = self._drain(seq)
+            st = self._drain(seq, deadline_ns)
             if st is not None:
                 return st
             remaining = (deadline_ns - time.monotonic_ns()) / 1e9

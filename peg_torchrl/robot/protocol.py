@@ -41,6 +41,9 @@ CRC = struct.Struct("<I")
 COMMAND_SIZE = HEADER.size + COMMAND_BODY.size + CRC.size
 STATE_SIZE = HEADER.size + STATE_BODY.size + CRC.size
 MAX_SEQ = 2**32 - 1
+#: Datagrams a receive loop reads before it looks at its deadline again: a flood of junk
+#: (from any local sender) cannot keep either end's watchdog from firing on time.
+RECEIVE_BUDGET = 32
 
 
 def next_seq(seq: int) -> int:
