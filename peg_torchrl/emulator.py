@@ -231,9 +231,19 @@ class RobotEmulator(Serving):
         except PacketError as e:
             c["foreign" if self.peer is not None and addr != self.peer else f"malformed_{e.reason}"] += 1
             return
-        if self.peer is not None and addr != self.peer and cmd.mode != Mode.START_LINK:
-            c["foreign"] += 1  # only START_LINK (from peer_host) may take the link over
-            return
+        if self.peer is not None and addr != self.peer:
+            if cmd.mode == Mode.SAFE_STOP:  # stopping is always allowed, from any sender
+                c["foreign_safe_stop"] += 1
+                self._apply(cmd)
+                self._reply(cmd, addr)
+                return
+            if cmd.mode != Mode.START_LINK:
+                c["foreign"] += 1  # a live session's commands come from its owner only
+                return
+            if self._session_live():
+                c["start_link_refused"] += 1  # the owner has not been silent for the watchdog time
+                self._reply(cmd, addr, Status.REFUSED)
+                return
         if cmd.mode == Mode.START_LINK:
             self.peer = addr
             self._last_cmd_seq = cmd.seq
@@ -341,14 +351,20 @@ class RobotEmulator(Serving):
             s |= Status.SAFE_STOPPED
         return s
 
-    def _reply(self, cmd: Command, addr) -> None:
+    def _session_live(self) -> bool:
+        """Whether the linked PC has sent an accepted command within the watchdog time: its
+        session is its own until then (a newcomer's START_LINK is refused)."""
+        last = self.events.last_command_ns
+        return last is not None and time.monotonic_ns() - last < self.watchdog_ns
+
+    def _reply(self, cmd: Command, addr, extra: Status = Status.NONE) -> None:
         self._seq = next_seq(self._seq)
         p = self.physics
         values = [*p.peg_pose(), *p.wrist_wrench(), *p.wrench_command(), self.task.penetration_um]
         if not all(math.isfinite(v) for v in values):  # a failed simulation: report a fault
             values = [v if math.isfinite(v) else 0.0 for v in values]
             self.state = ControllerState.FAULT
-        st = State(seq=self._seq, echo_seq=cmd.seq, state=self.state, status=self._status(),
+        st = State(seq=self._seq, echo_seq=cmd.seq, state=self.state, status=self._status() | extra,
                    pose=values[:6], wrench=values[6:12], applied_wrench=values[12:18],
                    period_us=self.period_us, time_ns=int(round(self.steps * self.period_s * 1e9)),
                    t_send_ns=time.monotonic_ns(), t_echo_ns=cmd.t_send_ns, penetration_um=values[18])

@@ -156,7 +156,8 @@ def test_discrete_push_above_the_limit_is_clamped(emulator):
 
 def test_actions_outside_the_action_space_are_refused_before_sending(emulator):
     env = hw_env(emulator.address[1], transforms=False)
-    wrench = hw_env(emulator.address[1], mode="wrench", transforms=False)
+    # the second env links once the first one's session has lapsed (one owner at a time)
+    wrench = hw_env(emulator.address[1], mode="wrench", transforms=False, link={"connect_timeout_s": 3.0})
     try:
         td = env.reset()
         runs = emulator.counts["run"]
@@ -491,3 +492,35 @@ def test_a_flood_of_junk_cannot_hold_the_emulators_watchdog():
     finally:
         pc.close()
         emu.sock.close()
+
+
+def test_one_session_owner_a_newcomer_is_refused_and_any_sender_may_stop():
+    """A second local sender mid-episode: its START_LINK is refused with REFUSED (readable),
+    its RUN at -100 N is dropped, the owner's RUNs go on; its SAFE_STOP is honoured; once
+    the owner has been silent for the watchdog time the newcomer may link."""
+    from peg_torchrl.robot import ControllerLink, ControllerRefused, LinkConfig
+
+    config = EmulatorConfig(port=0, watchdog_periods=20)  # a 200 ms session window
+    with RobotEmulator(task_config(), config) as emu:
+        owner = ControllerLink("127.0.0.1", emu.address[1], 0.01, LinkConfig(**LOOSE))
+        newcomer = ControllerLink("127.0.0.1", emu.address[1], 0.01,
+                                  LinkConfig(**LOOSE, connect_timeout_s=0.1))  # 0.1 s < the 0.2 s window
+        with owner, newcomer:
+            owner.start()
+            owner.exchange(Mode.RESET, start_pose=(0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+            owner.exchange(Mode.RUN, (0.0, 0.0, -5.0, 0.0, 0.0, 0.0))
+            with pytest.raises(ControllerRefused, match="refused the link for 0.1 s: a live session belongs"):
+                newcomer.start()
+            assert emu.counts["start_link_refused"] >= 1
+            raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            raw.bind(("127.0.0.1", 0))
+            raw.sendto(encode_command(Command(seq=99, mode=Mode.RUN, wrench=(0, 0, -100.0, 0, 0, 0))),
+                       emu.address)
+            st = owner.exchange(Mode.RUN, (0.0, 0.0, -5.0, 0.0, 0.0, 0.0))
+            assert st.state == ControllerState.RUNNING and emu.max_abs_applied[2] <= 5.0
+            raw.sendto(encode_command(Command(seq=100, mode=Mode.SAFE_STOP)), emu.address)  # stop: allowed
+            time.sleep(0.05)
+            raw.close()
+            assert emu.state == ControllerState.SAFE_STOPPED and emu.counts["foreign_safe_stop"] == 1
+            time.sleep(0.3)  # the owner silent for more than the watchdog time
+            assert newcomer.start().state != ControllerState.RUNNING  # linked now

@@ -41,6 +41,7 @@ from peg_torchrl.robot.protocol import (
     PacketError,
     PacketType,
     State,
+    Status,
     decode,
     encode_command,
     next_seq,
@@ -373,14 +374,26 @@ class ControllerLink:
         self._last_reply_seq = -1
         deadline = time.monotonic_ns() + int(self.config.connect_timeout_s * 1e9)
         tries = 0
-        st = None
+        st = refused = None
         while time.monotonic_ns() < deadline:
             seq, t_sent = self._send(Mode.START_LINK)
             tries += 1
             wait_ns = int(max(self.reply_timeout_s, self.period_s) * 1e9)
             st = self._wait_reply(seq, min(deadline, t_sent + wait_ns))
+            if st is not None and st.status & Status.REFUSED:
+                # another sender's live session: it is ours once that sender has been silent
+                # for the watchdog time (a previous env of this process, a restarted PC)
+                refused, st = st, None
+                time.sleep(self.period_s)
+                continue
             if st is not None:
                 break
+        if st is None and refused is not None:
+            raise ControllerRefused(
+                f"the controller {self.host}:{self.port} refused the link for "
+                f"{self.config.connect_timeout_s:g} s: a live session belongs to another sender (another "
+                "PC, or a process of this one still driving it); it is taken over only after that "
+                "sender has been silent for the watchdog time")
         if st is None:
             raise ControllerUnreachable(
                 f"the controller {self.host}:{self.port} did not answer within "

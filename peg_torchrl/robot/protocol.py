@@ -105,6 +105,7 @@ class Status(enum.IntFlag):
     WATCHDOG = 8  #: the controller's watchdog tripped (no command for 3 periods)
     AT_START = 16  #: the peg is at the start pose of the last RESET
     SAFE_STOPPED = 32  #: a safe-stop is latched
+    REFUSED = 64  #: this START_LINK was refused: a live session belongs to another sender
 
 
 class PacketError(ValueError):
