@@ -39,10 +39,11 @@ class LinkConfig:
     (100 Hz; what a robot needs). ``False`` (lock-step) sends the next command as soon as
     the previous reply is in, for tests and fast emulation; the watchdog is the same.
     ``reply_timeout_s``: how long one command waits for its reply before it is sent again
-    (``None``: one control period). ``watchdog_periods``: control periods without a valid
-    reply after which the link sends safe-stop and raises ``LinkLost`` (3 = 30 ms at
-    100 Hz). ``connect_timeout_s``: how long opening the link may wait for the controller;
-    ``reset_timeout_s``: how long a move to the start pose may take.
+    (``None``: 1.5 control periods: an answer may take up to the period, plus a margin).
+    ``watchdog_periods``: control periods without a valid reply after which the link sends
+    safe-stop and raises ``LinkLost`` (3 = 30 ms at 100 Hz). ``connect_timeout_s``: how long
+    opening the link may wait for the controller; ``reset_timeout_s``: how long a move to the
+    start pose may take.
     ``bind_host``/``bind_port``: local address of the PC's socket (port 0: any free port).
     ``reply_spin_s`` (real time only): poll the socket for the reply this long before
     sleeping in ``select`` — a sleeping process wakes up late, most of all on a virtual
@@ -55,7 +56,7 @@ class LinkConfig:
     bind_port: int = 0
     realtime: bool = True
     reply_timeout_s: float | None = bounded(None, gt=0, optional=True, unit="s",
-                                            note="None: one control period")
+                                            note="None: 1.5 control periods")
     watchdog_periods: int = bounded(3, ge=1, integer=True, unit="control periods")
     connect_timeout_s: float = bounded(1.0, gt=0, unit="s")
     reset_timeout_s: float = bounded(10.0, gt=0, unit="s")

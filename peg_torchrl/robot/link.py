@@ -11,10 +11,11 @@ packets are dropped and counted by reason; a reply whose sequence number is not 
 last accepted one is a ``duplicate`` (equal) or ``out_of_order`` (lower); a reply to an
 earlier command is ``stale``. All are dropped, none raises.
 
-Watchdog: a command whose reply does not come within ``reply_timeout_s`` is sent again
-(next tick in real time). When no valid reply has come for ``watchdog_periods`` control
-periods (3 × 10 ms), the link sends safe-stop (``stop_repeats`` copies) and raises
-:class:`LinkLost`.
+Watchdog: a command whose reply does not come within ``reply_timeout_s`` (1.5 periods by
+default: a controller may answer up to the end of the period, and the loopback and the
+scheduler need a margin beyond it) is sent again (at the next tick in real time). When no
+valid reply has come for ``watchdog_periods`` control periods (3 × 10 ms), the link sends
+safe-stop (``stop_repeats`` copies) and raises :class:`LinkLost`.
 
 Standard library only (no MuJoCo, no torch).
 """
@@ -63,6 +64,12 @@ class LinkLost(LinkError):
 
 class ControllerUnreachable(LinkLost):
     """The controller did not answer while the link was being opened."""
+
+
+#: The default reply timeout, in control periods: the protocol lets a controller answer up to
+#: one period after the command; half a period more is the PC's margin for the network and
+#: the scheduler (replies at 9 ms of a 10 ms period otherwise lost the link now and then).
+REPLY_TIMEOUT_PERIODS = 1.5
 
 
 class ControllerRefused(LinkError):
@@ -141,7 +148,7 @@ class ControllerLink:
             raise ValueError(f"period_s={period_s!r} is invalid: expected > 0 s")
         self.host, self.port, self.period_s = host, int(port), float(period_s)
         self.config = config or LinkConfig()
-        self.reply_timeout_s = self.config.reply_timeout_s or self.period_s
+        self.reply_timeout_s = self.config.reply_timeout_s or REPLY_TIMEOUT_PERIODS * self.period_s
         self.watchdog_s = self.config.watchdog_periods * self.period_s
         self._spin_ns = int(self.config.reply_spin_s * 1e9)
         self.stats = LinkStats()
