@@ -261,7 +261,6 @@ def _eval_app(cfg: DictConfig) -> dict:
         from peg_torchrl.evaluation.run import evaluate_config, explicit_keys
 
         check_current()
-        config_checks.fold_clearance(cfg)
         explicit = explicit_keys(list(hydra_cfg.overrides.task))
         return evaluate_config(cfg, run_dir, explicit=explicit, base_dir=Path(get_original_cwd()))
 
@@ -293,8 +292,6 @@ def report_main(argv=None) -> int:
     return 0 if report.finished else 1
 
 
-
-
 DEMO_SOURCES = ("scripted", "teleop")
 
 
@@ -302,12 +299,6 @@ def _write_json(path: Path, data: dict) -> None:
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(data, indent=2))
     tmp.replace(path)
-
-
-@hydra.main(version_base="1.3", config_path="pkg://peg_torchrl.conf", config_name="collect")
-def _collect_app(cfg: DictConfig) -> dict:
-    """``peg-collect``: :func:`collect` into the Hydra run directory."""
-    return collect(cfg, Path(HydraConfig.get().runtime.output_dir))
 
 
 def collect(cfg: DictConfig, run_dir: Path) -> dict:
@@ -320,6 +311,7 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
     from peg_torchrl.data import read_demos
     from peg_torchrl.data.plot import plot_episode
 
+    config_checks.fold_clearance(cfg)
     source = cfg.demos.source
     if source not in DEMO_SOURCES:
         raise CommandError(f"demos.source={source!r} is invalid: expected one of {DEMO_SOURCES}")
@@ -327,7 +319,7 @@ def collect(cfg: DictConfig, run_dir: Path) -> dict:
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     task = OmegaConf.to_container(cfg.env.task, resolve=True)
-    env_kwargs = dict(clearance_um=cfg.env.clearance_um, task=task)
+    env_kwargs = dict(task=task)  # the clearance is the task's (fold_clearance)
     hardware = "host" in cfg.env  # env=hardware: the robot (or peg-robot-emulator) behind the UDP link
     if hardware and source == "scripted" and cfg.n_episodes > 0:
         raise CommandError("demos=scripted records the simulated expert: with env=hardware use demos=teleop, "
@@ -389,7 +381,6 @@ def _collect_app(cfg: DictConfig) -> dict:
         from peg_torchrl.conf_snapshot import check_current
 
         check_current()
-        config_checks.fold_clearance(cfg)
         return collect(cfg, run_dir)
 
 

@@ -32,8 +32,8 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from peg_torchrl.bounds import _META_KEY as _BOUNDS_KEY
 from peg_torchrl.cores import resolve_workers
 
-__all__ = ["ConfigError", "check_structure", "check_task", "check_train", "check_eval", "check_collect",
-           "fold_clearance", "largest_batch", "open_dict"]
+__all__ = ["ConfigError", "check_structure", "check_task", "check_reset_targets", "check_train", "check_eval",
+           "check_collect", "fold_clearance", "largest_batch"]
 
 
 class ConfigError(ValueError):

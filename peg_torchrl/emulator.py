@@ -39,7 +39,7 @@ from typing import Optional
 
 from peg_torchrl.bounds import bounded, validate
 from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
-from peg_torchrl.robot.config import check_host, check_port
+from peg_torchrl.robot.config import check_host, check_port, outside_box
 from peg_torchrl.robot.protocol import (
     RECEIVE_BUDGET,
     ZERO6,
@@ -86,13 +86,9 @@ class EmulatorConfig:
     workspace_z_min_mm: float = bounded(-30.0, unit="mm")
     workspace_z_max_mm: float = bounded(50.0, unit="mm")
 
-    def reset_target_outside(self, pose) -> bool:
-        """Whether a RESET target (tip x, y, z mm in the hole frame) lies outside the box."""
-        if len(pose) != 6 or not all(math.isfinite(v) for v in pose):
-            return True
-        x, y, z = pose[:3]
-        return (abs(x) > self.workspace_xy_mm or abs(y) > self.workspace_xy_mm
-                or not self.workspace_z_min_mm <= z <= self.workspace_z_max_mm)
+    def reset_target_outside(self, pose) -> Optional[str]:
+        """Why a RESET target (tip pose, hole frame) lies outside the controller's box, or None."""
+        return outside_box(pose, self.workspace_xy_mm, self.workspace_z_min_mm, self.workspace_z_max_mm)
 
     def __post_init__(self) -> None:
         check_host("host", self.host)
@@ -283,7 +279,7 @@ class RobotEmulator(Serving):
         if self.estop and cmd.mode in (Mode.RESET, Mode.RUN):
             c["refused_estop"] += 1
             return
-        if cmd.mode == Mode.RESET and self.config.reset_target_outside(cmd.start_pose):
+        if cmd.mode == Mode.RESET and self.config.reset_target_outside(cmd.start_pose) is not None:
             c["reset_refused"] += 1  # never moves there: holds, LIMIT_HIT in the reply
             self.physics.set_wrench_command(ZERO6)
             self._limit_hit = True

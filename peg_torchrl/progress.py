@@ -40,6 +40,7 @@ class Progress:
         self.stream = stream if stream is not None else sys.stderr
         self.interval_s = LINE_INTERVAL_S if interval_s is None else float(interval_s)
         self.values: dict[str, Any] = {}
+        self._episodes = self._successes = 0
         self._t0 = self._last = time.monotonic()
         terminal = bool(getattr(self.stream, "isatty", lambda: False)())
         self._bar = None
@@ -62,6 +63,13 @@ class Progress:
             if now - self._last >= self.interval_s or self.n >= self.total:
                 self._last = now
                 self.write(self.line())
+
+    def add_episode(self, result: Any, **values: Any) -> None:
+        """One more episode ``result`` (anything with a boolean ``success``): shows the
+        success rate so far beside ``values``; a ``progress=`` callback of the evaluations."""
+        self._episodes += 1
+        self._successes += bool(result.success)
+        self.update(1, success=self._successes / self._episodes, **values)
 
     def line(self) -> str:
         extra = "".join(f", {k} {_format(v)}" for k, v in self.values.items())

@@ -4,8 +4,8 @@ test times, and a late reply would be the test's own doing.
 
 - :func:`emulator_process`: ``peg-robot-emulator`` (its stderr log says when its watchdog
   tripped and after how long).
-- :func:`fake_controller_process`: answers every command at once with a RUNNING state;
-  :func:`delayed_controller_process` answers late in the period.
+- :func:`fake_controller_process`: answers every command with a RUNNING state, at once or
+  late in the period.
 - :func:`proxy_process`: a :class:`~peg_torchrl.robot.FaultProxy` that cuts and restores
   the link on command (``cut()`` returns the proxy's ``time.monotonic_ns()`` of the cut:
   CLOCK_MONOTONIC is one clock for every process of the machine).
@@ -27,25 +27,6 @@ from pathlib import Path
 BIN = Path(sys.executable).parent
 
 _FAKE_CONTROLLER = """
-import socket, sys
-from peg_torchrl.robot.protocol import ControllerState, PacketError, PacketType, State, decode, encode_state
-sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-sock.bind(("127.0.0.1", 0))
-print("port", sock.getsockname()[1], flush=True)
-seq = 0
-while True:
-    data, addr = sock.recvfrom(4096)
-    try:
-        cmd = decode(data, expect=PacketType.COMMAND)
-    except PacketError:
-        continue
-    seq += 1
-    sock.sendto(encode_state(State(seq=seq, echo_seq=cmd.seq, state=ControllerState.RUNNING,
-                                   pose=(0.0, 0.0, float(cmd.seq), 0, 0, 0), period_us=10_000,
-                                   t_echo_ns=cmd.t_send_ns)), addr)
-"""
-
-_DELAYED_CONTROLLER = """
 import socket, sys, time
 from peg_torchrl.robot.protocol import ControllerState, PacketError, PacketType, State, decode, encode_state
 delay_s = float(sys.argv[1])
@@ -64,7 +45,8 @@ while True:
     while time.monotonic() - received < delay_s:  # answer late in the period, as the spec allows
         pass
     sock.sendto(encode_state(State(seq=seq, echo_seq=cmd.seq, state=ControllerState.RUNNING,
-                                   period_us=10_000, t_echo_ns=cmd.t_send_ns)), addr)
+                                   pose=(0.0, 0.0, float(cmd.seq), 0, 0, 0), period_us=10_000,
+                                   t_echo_ns=cmd.t_send_ns)), addr)
 """
 
 _PROXY = """
@@ -138,13 +120,9 @@ def emulator_process(*overrides: str):
                  re.compile(r"listening on 127\.0\.0\.1:(\d+)"))
 
 
-def fake_controller_process():
-    return _peer([sys.executable, "-c", _FAKE_CONTROLLER], re.compile(r"^port (\d+)"))
-
-
-def delayed_controller_process(delay_s: float):
-    """Answers every command ``delay_s`` after it arrived (a controller that uses its period)."""
-    return _peer([sys.executable, "-c", _DELAYED_CONTROLLER, str(delay_s)], re.compile(r"^port (\d+)"))
+def fake_controller_process(delay_s: float = 0.0):
+    """Answers every command with a RUNNING state, ``delay_s`` after it arrived."""
+    return _peer([sys.executable, "-c", _FAKE_CONTROLLER, str(delay_s)], re.compile(r"^port (\d+)"))
 
 
 def proxy_process(upstream_port: int):

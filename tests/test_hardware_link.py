@@ -8,7 +8,7 @@ import threading
 import time
 
 import pytest
-from realtime_peers import delayed_controller_process, fake_controller_process
+from realtime_peers import fake_controller_process
 
 from peg_torchrl.robot.config import LinkConfig
 from peg_torchrl.robot.link import ControllerLink, ControllerRefused, ControllerUnreachable, LinkLost
@@ -305,7 +305,7 @@ def test_a_controller_answering_at_9_ms_of_10_never_loses_the_link():
     """The spec lets the controller answer up to the period; the PC's reply timeout (1.5
     periods) leaves a margin, so 2 s at 100 Hz against a controller (its own process) that
     answers 9 ms after each command lose nothing (with one period: lost now and then)."""
-    with delayed_controller_process(0.009) as ctl, \
+    with fake_controller_process(delay_s=0.009) as ctl, \
             ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
         link.start()
         for _ in range(200):

@@ -1,12 +1,11 @@
 """Checkpoints: one file per iteration, written atomically (temp file, fsync, rename) and
-rotated; each carries the run's config, its hash, the package version and the simulator's
-(MuJoCo, dm_control) versions, and loading refuses a checkpoint made by another config or
-version with a message naming the difference."""
+rotated; each carries the run's config, the package version and the simulator's (MuJoCo,
+dm_control) versions, and holds tensors and plain data only. Loading refuses a checkpoint of
+another version, and one that holds anything else, with a message naming it; a resumed
+run's config is compared by the trainer."""
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import pickle
 import re
@@ -18,21 +17,15 @@ import torch
 import peg_torchrl
 
 FORMAT = "peg-torchrl-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: tensors and plain data only (loads with weights_only=True)
 _NAME = re.compile(r"^ckpt_(\d{6})\.pt$")
 
-#: Config entries that do not change the training result (excluded from the hash).
+#: Config entries that do not change the training result (a resumed run may change them).
 VOLATILE_KEYS = ("resume", "progress", "plots")
 
 
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be resumed from (missing, corrupt, other config/version)."""
-
-
-def config_hash(config: dict) -> str:
-    """SHA-256 (16 hex digits) of a resolved config without :data:`VOLATILE_KEYS`."""
-    kept = {k: v for k, v in config.items() if k not in VOLATILE_KEYS}
-    return hashlib.sha256(json.dumps(kept, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def nested_differences(a: dict, b: dict, prefix: str = "", *, arrow: str = " -> ",
@@ -62,13 +55,6 @@ def nested_differences(a: dict, b: dict, prefix: str = "", *, arrow: str = " -> 
     return out
 
 
-def config_diff(checkpoint: dict, config: dict) -> list[str]:
-    """Dotted keys whose values differ between a checkpoint's config and this one (first 10;
-    :data:`VOLATILE_KEYS` left out)."""
-    return nested_differences(checkpoint, config, arrow=" vs ", only_in=("the checkpoint", "this config"),
-                              skip=VOLATILE_KEYS)[:10]
-
-
 def checkpoint_dir(run_dir) -> Path:
     return Path(run_dir) / "checkpoints"
 
@@ -91,7 +77,7 @@ def save_checkpoint(directory, iteration: int, state: dict, config: dict, keep: 
     tmp = path.with_suffix(".pt.tmp")
     payload = {"format": FORMAT, "format_version": FORMAT_VERSION, "package_version": peg_torchrl.__version__,
                "simulator_versions": peg_torchrl.simulator_versions(), "config": config,
-               "config_hash": config_hash(config), "iteration": iteration, "state": state}
+               "iteration": iteration, "state": state}
     with open(tmp, "wb") as f:
         torch.save(payload, f)
         f.flush()
@@ -156,11 +142,12 @@ def load_resumable(path) -> dict:
     raise CheckpointError(f"resume={str(path)!r}: no checkpoint reads: {'; '.join(damaged)}")
 
 
-def load_checkpoint(path, config: Optional[dict] = None) -> dict:
-    """Load a checkpoint and check its format, package version, simulator versions (a
-    MuJoCo release changes the trajectories, so the resumed run would not be the same run;
-    checkpoints written before these were recorded are not checked) and (when ``config`` is
-    given) that it was made with the same config. Raises :class:`CheckpointError`."""
+def load_checkpoint(path) -> dict:
+    """Load a checkpoint (tensors and plain data only) and check its format, package version
+    and simulator versions (a MuJoCo release changes the trajectories, so the resumed run
+    would not be the same run; checkpoints written before these were recorded are not
+    checked). Whether a command line agrees with the run's config is the trainer's question
+    (``peg_torchrl.trainers.run``). Raises :class:`CheckpointError`."""
     path = find_checkpoint(path)
     try:  # tensors and plain data only: unpickling a crafted file never runs its code
         payload = torch.load(path, map_location="cpu", weights_only=True)
@@ -170,9 +157,12 @@ def load_checkpoint(path, config: Optional[dict] = None) -> dict:
                                      "peg-torchrl checkpoint holds nothing else: not loaded") from None
     except Exception as exc:  # a truncated or foreign file
         raise DamagedCheckpointError(f"{path}: cannot be read as a checkpoint ({type(exc).__name__}: "
-                              f"{exc})") from None
+                                     f"{exc})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise DamagedCheckpointError(f"{path}: is not a peg-torchrl checkpoint")
+    if payload.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: checkpoint format {payload.get('format_version')}, this version "
+                              f"reads {FORMAT_VERSION}: resume with the version that wrote it")
     if payload["package_version"] != peg_torchrl.__version__:
         raise CheckpointError(f"{path}: was written by peg-torchrl {payload['package_version']}, this is "
                               f"{peg_torchrl.__version__}: resume with the version that wrote it")
@@ -183,9 +173,5 @@ def load_checkpoint(path, config: Optional[dict] = None) -> dict:
                          if recorded.get(k) != installed.get(k))
         raise CheckpointError(f"{path}: was written with other simulator versions than installed ({diff}; "
                               "checkpoint vs installed): resume with the versions that wrote it")
-    if config is not None and config_hash(config) != payload["config_hash"]:
-        diff = "; ".join(config_diff(payload["config"], config))
-        raise CheckpointError(f"{path}: was made with a different config ({diff}); resume with the run's "
-                              "own config (peg-train resume=RUN_DIR and no other overrides)")
     payload["path"] = str(path)
     return payload

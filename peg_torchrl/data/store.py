@@ -78,24 +78,32 @@ def field_checksums(steps_dir) -> dict[str, str]:
     return out
 
 
-def read_fields(steps_dir, n: int) -> TensorDict:
+def read_fields(steps_dir, n: int, checksums: Optional[dict] = None) -> TensorDict:
     """The ``n`` steps of a steps directory, copied into memory from read-only maps of its
     ``.memmap`` files with the layout's own shapes and dtypes (:data:`FIELDS`): loading
     never writes, and a file's header (tensordict's ``meta.json`` in the directory, which a
-    damaged dataset may contradict) is not trusted. Sizes are checked by the caller."""
+    damaged dataset may contradict) is not trusted. ``checksums`` (field name -> SHA-256 of
+    the file, as :func:`field_checksums` wrote them): each copy is checked against its own
+    (the files are raw arrays, so the copy's bytes are the file's). Sizes are checked by the
+    caller."""
     steps = TensorDict(batch_size=[n])
     for key, (shape, dtype) in FIELDS.items():
-        file = field_file(steps_dir, key)
+        file, name = field_file(steps_dir, key), key_name(key)
         np_dtype = torch.empty((), dtype=dtype).numpy().dtype
         try:
             mapped = np.memmap(file, dtype=np_dtype, mode="r", shape=(n, *shape)) if n else \
                 np.empty((0, *shape), dtype=np_dtype)
-            values = torch.from_numpy(np.array(mapped))  # a copy: the map closes with it
+            values = np.array(mapped)  # a copy: the map closes with it
         except (OSError, ValueError) as e:
-            raise DemoDataError(file, key_name(key), f"cannot be read ({type(e).__name__}: {e}): "
+            raise DemoDataError(file, name, f"cannot be read ({type(e).__name__}: {e}): "
                                 "the file is truncated or damaged") from None
         del mapped
-        steps.set(key, values)
+        if checksums is not None and hashlib.sha256(values.tobytes()).hexdigest() != checksums.get(name):
+            raise DemoDataError(file, name, "its SHA-256 differs from the one meta.json recorded "
+                                "(steps_sha256): the file changed after it was written (a flipped bit, "
+                                "an edit); record the dataset again, or read it with verify=False "
+                                "(demos.verify=false) to use it anyway")
+        steps.set(key, torch.from_numpy(values))
     return steps
 
 
@@ -206,16 +214,18 @@ def _depth(value: Any, limit: int) -> int:
     return deepest
 
 
+def _is_count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 #: Optional per-episode fields and what each must hold.
 _EPISODE_FIELDS = {
-    "seed": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool) and v >= 0),
-             "an integer >= 0 or null"),
-    "attempt": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool) and v >= 0),
-                "an integer >= 0 or null"),
+    "seed": (lambda v: v is None or _is_count(v), "an integer >= 0 or null"),
+    "attempt": (lambda v: v is None or _is_count(v), "an integer >= 0 or null"),
     "success": (lambda v: isinstance(v, bool), "true or false"),
     "insertion_time_s": (lambda v: v is None or (_is_number(v) and v >= 0), "a number >= 0 or null"),
     "recorded_utc": (lambda v: isinstance(v, str), "a string"),
@@ -252,7 +262,7 @@ def check_meta(meta: Any, file) -> dict:
         fail("source", f"{meta.get('source')!r}, expected one of {SOURCES}")
     for name in ("generation", "n_steps"):
         value = meta.get(name)
-        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+        if not _is_count(value):
             fail(name, f"{value!r}, expected an integer >= 0")
     episodes = meta.get("episodes")
     if not isinstance(episodes, list):
@@ -435,16 +445,7 @@ class DemoStore:
             if size != expected:
                 raise DemoDataError(file, key_name(key), f"{size} bytes, expected {expected} ({n} steps of "
                                     f"{dtype_name(dtype)} {list(shape)}): the file is truncated or damaged")
-        recorded = meta.get("steps_sha256") if verify else None
-        if recorded is not None:
-            for name, digest in field_checksums(steps_dir).items():
-                if digest != recorded.get(name):
-                    key = next(k for k in FIELDS if key_name(k) == name)
-                    raise DemoDataError(field_file(steps_dir, key), name, "its SHA-256 differs from the "
-                                        "one meta.json recorded (steps_sha256): the file changed after it "
-                                        "was written (a flipped bit, an edit); record the dataset again, "
-                                        "or read it with verify=False (demos.verify=false) to use it anyway")
-        steps = read_fields(steps_dir, n)
+        steps = read_fields(steps_dir, n, meta.get("steps_sha256") if verify else None)
         validate_steps(steps, steps_dir, meta["episodes"], file_of=lambda key: field_file(steps_dir, key))
         return steps
 

@@ -14,7 +14,7 @@ from typing import Any, Optional
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from peg_torchrl.config_checks import ConfigError, check_eval
+from peg_torchrl.config_checks import ConfigError, check_eval, fold_clearance
 from peg_torchrl.evaluation.metrics import evaluate_policy
 from peg_torchrl.evaluation.policies import (
     POLICY_ENV_KEYS,
@@ -60,10 +60,6 @@ def _validate(cfg: DictConfig) -> str:
     if cfg.checkpoint and policy != "checkpoint":
         raise EvalConfigError(f"policy={policy!r} with checkpoint={cfg.checkpoint!r}: give one of them "
                               "(checkpoint=PATH evaluates the trained policy)")
-    if cfg.n_episodes < 1:
-        raise EvalConfigError(f"n_episodes={cfg.n_episodes} is invalid: expected >= 1")
-    if cfg.traces < 0:
-        raise EvalConfigError(f"traces={cfg.traces} is invalid: expected >= 0 episodes")
     if cfg.compare_untrained and policy != "checkpoint":
         raise EvalConfigError("compare_untrained=true needs checkpoint=PATH (the trained policy)")
     if cfg.video and cfg.video_opts.episodes < 1:
@@ -83,6 +79,7 @@ def evaluate_config(cfg: DictConfig, run_dir, explicit: Optional[set] = None,
     Returns the summary dict (also in ``<run_dir>/<output>`` and ``eval.md``)."""
     from hydra.utils import instantiate
 
+    fold_clearance(cfg)  # env.clearance_um: written into the task (one place)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     base = Path(base_dir) if base_dir is not None else Path.cwd()
@@ -112,13 +109,7 @@ def evaluate_config(cfg: DictConfig, run_dir, explicit: Optional[set] = None,
     from peg_torchrl.progress import Progress
 
     def progress_of(bar):
-        done = []
-
-        def progress(result):
-            done.append(result.success)
-            bar.update(1, success=sum(done) / len(done), insertion_time_s=result.duration_s)
-
-        return progress
+        return lambda result: bar.add_episode(result, insertion_time_s=result.duration_s)
 
     traces = max(cfg.traces, 1) if cfg.compare_untrained else cfg.traces  # Fig. 9 needs one
     with Progress(cfg.n_episodes, f"peg-eval {policy_name}", "episode", enabled=cfg.progress) as bar:

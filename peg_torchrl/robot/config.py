@@ -70,6 +70,22 @@ class LinkConfig:
         validate(self, "link")
 
 
+def outside_box(pose, xy_mm: float, z_min_mm: float, z_max_mm: float, prefix: str = "") -> Optional[str]:
+    """Why a tip pose ``[x, y, z (mm), roll, pitch, yaw (deg)]`` lies outside the box x, y in
+    ``±xy_mm``, z in [``z_min_mm``, ``z_max_mm``] (its settings named ``<prefix>workspace_*``),
+    or ``None`` inside it; non-finite values are outside. The PC's safety workspace and the
+    controller's own guarded box both use it."""
+    if len(pose) != 6 or not all(math.isfinite(v) for v in pose):
+        return f"pose {list(pose)} is not 6 finite values"
+    x, y, z = pose[:3]
+    if abs(x) > xy_mm or abs(y) > xy_mm:
+        return f"x, y = ({x:g}, {y:g}) mm lie outside {prefix}workspace_xy_mm=±{xy_mm:g} mm"
+    if not z_min_mm <= z <= z_max_mm:
+        return (f"z = {z:g} mm lies outside [{prefix}workspace_z_min_mm={z_min_mm:g}, "
+                f"{prefix}workspace_z_max_mm={z_max_mm:g}] mm")
+    return None
+
+
 @dataclass
 class SafetyConfig:
     """Limits the PC enforces before any command leaves
@@ -126,16 +142,8 @@ class SafetyConfig:
     def pose_outside(self, pose) -> Optional[str]:
         """Why a tip pose ``[x, y, z (mm), roll, pitch, yaw (deg)]`` (hole frame) lies outside
         the workspace box, or ``None`` inside it (non-finite values are outside)."""
-        if len(pose) != 6 or not all(math.isfinite(v) for v in pose):
-            return f"pose {list(pose)} is not 6 finite values"
-        x, y, z = pose[:3]
-        w = self.workspace_xy_mm
-        if abs(x) > w or abs(y) > w:
-            return f"x, y = ({x:g}, {y:g}) mm lie outside safety.workspace_xy_mm=±{w:g} mm"
-        if not self.workspace_z_min_mm <= z <= self.workspace_z_max_mm:
-            return (f"z = {z:g} mm lies outside [safety.workspace_z_min_mm={self.workspace_z_min_mm:g}, "
-                    f"safety.workspace_z_max_mm={self.workspace_z_max_mm:g}] mm")
-        return None
+        return outside_box(pose, self.workspace_xy_mm, self.workspace_z_min_mm, self.workspace_z_max_mm,
+                           "safety.")
 
     def check_start_distribution(self, xy_range_mm: float, height_mm: float,
                                  error: type[Exception] = ValueError) -> None:

@@ -24,6 +24,7 @@ from peg_torchrl.artifacts.checkpoint import (
     save_checkpoint,
 )
 from peg_torchrl.artifacts.policy import export_policy
+from peg_torchrl.config_checks import fold_clearance
 from peg_torchrl.envs.specs import unbatched_specs
 from peg_torchrl.trainers.common import (
     build_env,
@@ -124,7 +125,7 @@ def task_differences(recorded: Optional[dict], current: dict, prefix: str = "") 
 
 
 #: Overrides a resumed run may carry that are not part of what it trains with.
-RESUME_FREE_KEYS = ("resume", "hydra.", "progress", "plots")
+RESUME_FREE_KEYS = (*VOLATILE_KEYS, "hydra.")
 
 
 def _resolve_resume(cfg: DictConfig, user_overrides: Optional[list[str]]):
@@ -163,6 +164,7 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
     checkpoint's config; with others the composed config must equal the checkpoint's).
     ``base_dir``: where relative data paths (``demos.path``) are resolved (default: cwd).
     Returns the final metrics (also written to ``<run_dir>/metrics.json``)."""
+    fold_clearance(cfg)  # env.clearance_um: written into the task, so the config holds it once
     cfg, payload = _resolve_resume(cfg, user_overrides)
     validate_config(cfg)
     torch.set_num_threads(cfg.threads)
@@ -195,6 +197,7 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
         history = payload["state"]["history"]
         start = payload["iteration"]
         if start >= algo.n_iterations or getattr(algo, "done", False):
+            _close(eval_env, batch_env, train_env)
             return _finished(run_dir, payload, algo)
         print(f"resuming {run_dir} from {payload['path']} (iteration {start} of {algo.n_iterations})")
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
@@ -255,15 +258,9 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
     line = f"{algo.name}: trained {history[-1]['step'] if history else 0} {unit}s"
     if cfg.eval.episodes:
         with Progress(cfg.eval.episodes, "peg-train held-out evaluation", "episode",
-                      enabled=cfg.progress) as b:
-            done = []
-
-            def progress(result):
-                done.append(result.success)
-                b.update(1, success=sum(done) / len(done))
-
+                      enabled=cfg.progress) as bar:
             summary = evaluate(batch_env, nets["actor"], cfg.eval.episodes, cfg.eval.seed,
-                               cfg.eval.deterministic, progress=progress)
+                               cfg.eval.deterministic, progress=bar.add_episode)
         result["eval"] = summary.to_dict()
         line += f"; {cfg.eval.episodes} held-out episodes: {summary.line()}"
     obs_spec, action_spec = unbatched_specs(eval_env)
@@ -287,10 +284,14 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
               f"{PPO_EPISODES_TO_LEARN} episodes to insert (docs/results.md): success is not expected "
               f"after {algo_cfg.episodes}")
     print(f"run dir {run_dir}: policy.pt, metrics.json, checkpoints/")
-    for env in (eval_env, batch_env, train_env):
+    _close(eval_env, batch_env, train_env)
+    return result
+
+
+def _close(*envs) -> None:
+    for env in envs:
         if env is not None and not env.is_closed:
             env.close()
-    return result
 
 
 def _finished(run_dir: Path, payload: dict, algo) -> dict:
