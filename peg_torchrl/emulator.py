@@ -15,7 +15,10 @@
 - the watchdog: with no command for ``watchdog_periods`` periods while running, hold
   position, zero the commanded wrench and refuse ``RUN`` until ``RESET``;
 - an emergency stop (:meth:`RobotEmulator.press_estop`, SIGUSR1 to the process toggles
-  it): ``ESTOP`` in every reply, ``RUN`` and ``RESET`` refused until released.
+  it): ``ESTOP`` in every reply, ``RUN`` and ``RESET`` refused until released;
+- with ``auth_key_file``, commands whose authentication tag is missing or wrong are
+  dropped (``auth_failed``), a SAFE_STOP excepted; every accepted START_LINK starts a new
+  session number, sent in every reply, that the tags cover.
 
 Holding freezes the simulation (an ideal position hold). Commands with a sequence number
 not above the last one are dropped (duplicates, reordered or delayed packets), as are
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import logging
 import math
+import secrets
 import select
 import socket
 import threading
@@ -39,7 +43,14 @@ from typing import Optional
 
 from peg_torchrl.bounds import bounded, validate
 from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
-from peg_torchrl.robot.config import check_host, check_port, outside_box
+from peg_torchrl.robot.auth import load_key, tag_valid
+from peg_torchrl.robot.config import (
+    GP8_RATED_FORCE_N,
+    GP8_RATED_TORQUE_NM,
+    check_host,
+    check_port,
+    outside_box,
+)
 from peg_torchrl.robot.protocol import (
     RECEIVE_BUDGET,
     ZERO6,
@@ -72,19 +83,24 @@ class EmulatorConfig:
     without a command after which a running controller holds. ``robot_max_force_n`` /
     ``robot_max_torque_nm``: the controller's own wrench limits (a larger command is
     clamped and flagged ``LIMIT_HIT``). ``session_timeout_s``: a linked PC silent this
-    long is forgotten (another may then START_LINK).
+    long is forgotten (another may then START_LINK). ``auth_key_file``: the pre-shared key
+    every command must be authenticated with (``docs/protocol.md``, "Authentication";
+    ``None``: commands are not authenticated).
     """
 
     host: str = "127.0.0.1"
     port: int = 10040
     peer_host: Optional[str] = "127.0.0.1"
     watchdog_periods: int = bounded(3, ge=1, integer=True)
-    robot_max_force_n: float = bounded(100.0, gt=0, unit="N")
-    robot_max_torque_nm: float = bounded(5.0, gt=0, unit="N·m")
+    robot_max_force_n: float = bounded(GP8_RATED_FORCE_N, gt=0, le=GP8_RATED_FORCE_N, unit="N",
+                                       note="the GP8's rated wrist load, 8 kg")
+    robot_max_torque_nm: float = bounded(5.0, gt=0, le=GP8_RATED_TORQUE_NM, unit="N·m",
+                                         note="the GP8's smallest allowable wrist moment")
     session_timeout_s: float = bounded(2.0, gt=0, unit="s")
     workspace_xy_mm: float = bounded(50.0, gt=0, unit="mm", note="the controller's own guarded box")
     workspace_z_min_mm: float = bounded(-30.0, unit="mm")
     workspace_z_max_mm: float = bounded(50.0, unit="mm")
+    auth_key_file: Optional[str] = None
 
     def reset_target_outside(self, pose) -> Optional[str]:
         """Why a RESET target (tip pose, hole frame) lies outside the controller's box, or None."""
@@ -145,6 +161,8 @@ class RobotEmulator(Serving):
         self._last_cmd_seq = -1
         self._limit_hit = False
         self.estop = False  #: the emulated emergency stop (press_estop / release_estop, SIGUSR1)
+        self.key = None if self.config.auth_key_file is None else load_key(self.config.auth_key_file)
+        self.session = 0  #: picked at every accepted START_LINK, sent in every reply
         self._stop = threading.Event()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -227,6 +245,12 @@ class RobotEmulator(Serving):
         except PacketError as e:
             c["foreign" if self.peer is not None and addr != self.peer else f"malformed_{e.reason}"] += 1
             return
+        if self.key is not None and cmd.mode != Mode.SAFE_STOP and not tag_valid(
+                self.key, 0 if cmd.mode == Mode.START_LINK else self.session, data):
+            c["auth_failed"] += 1  # missing or wrong tag: not from the key's holder, or a replay
+            if cmd.mode == Mode.START_LINK:
+                self._reply(cmd, addr, Status.REFUSED | Status.AUTH_FAILED)
+            return
         if self.peer is not None and addr != self.peer:
             if cmd.mode == Mode.SAFE_STOP:  # stopping is always allowed, from any sender
                 c["foreign_safe_stop"] += 1
@@ -242,6 +266,7 @@ class RobotEmulator(Serving):
                 return
         if cmd.mode == Mode.START_LINK:
             self.peer = addr
+            self.session = secrets.randbits(32) or 1  # never 0: 0 is the tag's session of START_LINK
             self._last_cmd_seq = cmd.seq
             if self.state not in _LATCHED:
                 self.state = ControllerState.HOLDING
@@ -335,6 +360,8 @@ class RobotEmulator(Serving):
 
     def _status(self) -> Status:
         s = Status.ESTOP if self.estop else Status.NONE
+        if self.key is not None:
+            s |= Status.AUTH_REQUIRED
         if self._limit_hit:
             s |= Status.LIMIT_HIT
         if self.state == ControllerState.FAULT:
@@ -363,7 +390,8 @@ class RobotEmulator(Serving):
         st = State(seq=self._seq, echo_seq=cmd.seq, state=self.state, status=self._status() | extra,
                    pose=values[:6], wrench=values[6:12], applied_wrench=values[12:18],
                    period_us=self.period_us, time_ns=int(round(self.steps * self.period_s * 1e9)),
-                   t_send_ns=time.monotonic_ns(), t_echo_ns=cmd.t_send_ns, penetration_um=values[18])
+                   t_send_ns=time.monotonic_ns(), t_echo_ns=cmd.t_send_ns, penetration_um=values[18],
+                   session=self.session)
         try:
             self.sock.sendto(encode_state(st), addr)
         except OSError as e:
@@ -383,8 +411,8 @@ class EmulatorAppConfig(EmulatorConfig):
     """``peg-robot-emulator`` (overrides as ``key=value``, Hydra style).
 
     ``host``, ``port`` (0: any free port), ``peer_host``, ``watchdog_periods``,
-    ``robot_max_force_n``, ``robot_max_torque_nm``, ``session_timeout_s`` as
-    :class:`EmulatorConfig`; ``clearance_um`` and ``task.*`` the simulated task (as
+    ``robot_max_force_n``, ``robot_max_torque_nm``, ``session_timeout_s``, ``workspace_*``,
+    ``auth_key_file`` as :class:`EmulatorConfig`; ``clearance_um`` and ``task.*`` the simulated task (as
     ``env.clearance_um`` / ``env.task.*`` of ``env=sim``); ``duration_s``: stop after
     this long (``null``: until SIGINT/SIGTERM); ``log_level``.
     """
@@ -407,7 +435,7 @@ SIGUSR1 presses / releases the emulated emergency stop; SIGINT/SIGTERM stop the 
 
 keys: host, port (0: a free port), peer_host (null: any sender), watchdog_periods,
 robot_max_force_n, robot_max_torque_nm, session_timeout_s, workspace_xy_mm, workspace_z_min_mm,
-workspace_z_max_mm, clearance_um, task.<group>.<field>
+workspace_z_max_mm, auth_key_file (a file with the pre-shared key), clearance_um, task.<group>.<field>
 (as env.task.* of env=sim), duration_s, log_level.
 """
 

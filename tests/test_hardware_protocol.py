@@ -163,11 +163,27 @@ def test_command_fields_are_checked_at_construction():
 
 
 def test_a_limit_above_the_robot_maximum_is_refused():
-    with pytest.raises(ValueError, match=r"safety.max_down_force_n=150.*robot_max_force_n=100.*refused"):
+    with pytest.raises(ValueError, match=r"safety.max_down_force_n=150.*robot_max_force_n=78.45.*refused"):
         SafetyConfig(max_down_force_n=150.0)
     with pytest.raises(ValueError, match=r"safety.max_torque_nm=8.*robot_max_torque_nm=5"):
         SafetyConfig(max_torque_nm=8.0)
-    SafetyConfig(max_down_force_n=150.0, robot_max_force_n=200.0)
+    SafetyConfig(max_torque_nm=8.0, robot_max_torque_nm=10.0)
+
+
+@pytest.mark.parametrize("field, value", [("robot_max_force_n", 1e9), ("robot_max_force_n", 100.0),
+                                          ("robot_max_torque_nm", 17.0)])
+def test_robot_maxima_are_bounded_by_the_gp8_rated_values(field, value):
+    from peg_torchrl.emulator import EmulatorConfig
+    from peg_torchrl.robot.config import GP8_RATED_FORCE_N, GP8_RATED_TORQUE_NM
+
+    rated = GP8_RATED_FORCE_N if field == "robot_max_force_n" else GP8_RATED_TORQUE_NM
+    with pytest.raises(ValueError, match=rf"safety.{field}={value!r} is invalid: expected .*{rated:g}.*GP8"):
+        SafetyConfig(**{field: value})
+    with pytest.raises(ValueError, match=rf"{field}={value!r} is invalid: expected .*{rated:g}.*GP8"):
+        EmulatorConfig(**{field: value})
+
+
+def test_workspace_and_signs_of_the_limits_are_checked():
     with pytest.raises(ValueError, match="safety.workspace_z_min_mm"):
         SafetyConfig(workspace_z_min_mm=30.0)
     with pytest.raises(ValueError, match="safety.max_lateral_force_n=-1"):

@@ -127,7 +127,7 @@ def test_env_hardware_composes_and_refuses_unsafe_limits_before_training(tmp_pat
     assert env.base_env.link.port == 10041 and env.observation_spec["observation"].shape == (16, 12)
     env.close()
     cfg = compose_train(["env=hardware", "env.safety.max_down_force_n=500", *QUIET])
-    with pytest.raises(ValueError, match="safety.max_down_force_n=500.*robot_max_force_n=100"):
+    with pytest.raises(ValueError, match="safety.max_down_force_n=500.*robot_max_force_n=78.45"):
         train(cfg, tmp_path)
     assert not (tmp_path / "checkpoints").exists()
 

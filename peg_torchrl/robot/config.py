@@ -31,6 +31,15 @@ def check_host(name: str, host: Any) -> None:
                          "'127.0.0.1' or '192.168.255.1'") from None
 
 
+#: The GP8's rated wrist load as a force: its maximum payload, 8 kg (YASKAWA MOTOMAN-GP8
+#: specifications), times standard gravity 9.80665 m/s² = 78.45 N. No robot force maximum may
+#: exceed it (``robot_max_force_n`` of the PC's limits and of the controller's).
+GP8_RATED_FORCE_N = 78.45
+#: The GP8's smallest allowable wrist moment (same specifications: R and B axes 17 N·m, T
+#: axis 10 N·m): the bound of every robot torque maximum, whichever axis a torque loads.
+GP8_RATED_TORQUE_NM = 10.0
+
+
 @dataclass
 class LinkConfig:
     """The PC end of the UDP link (:class:`~peg_torchrl.robot.link.ControllerLink`).
@@ -50,6 +59,10 @@ class LinkConfig:
     machine (loopback p99 round trip 0.76–0.82 ms polling vs 1.00–1.08 ms sleeping, side
     by side in ``docs/hardware.md``); it costs CPU up to the round trip each period.
     0 always sleeps.
+    ``auth_key_file``: a file holding the pre-shared key that authenticates every command
+    (``docs/protocol.md``, "Authentication"; :mod:`peg_torchrl.robot.auth`), for a link that
+    crosses a shared network; the controller must hold the same key. ``None``: commands
+    are not authenticated (a link on its own cable).
     """
 
     bind_host: str = "127.0.0.1"
@@ -63,6 +76,7 @@ class LinkConfig:
     stop_repeats: int = bounded(3, ge=1, integer=True, note="copies of a safe-stop packet")
     rtt_window: int = bounded(100_000, ge=1, integer=True, unit="round-trip samples")
     reply_spin_s: float = bounded(0.002, ge=0, unit="s", note="0: no polling")
+    auth_key_file: Optional[str] = None
 
     def __post_init__(self) -> None:
         check_host("link.bind_host", self.bind_host)
@@ -103,11 +117,14 @@ class SafetyConfig:
     ``LIMIT_HIT``, or an applied wrench more than ``applied_force_tolerance_n`` /
     ``applied_torque_tolerance_nm`` from the sent one on an axis, triggers safe-stop.
     No limit may exceed the robot's configured maximum (``robot_max_force_n``,
-    ``robot_max_torque_nm``): such a config is refused at load.
+    ``robot_max_torque_nm``), and those not the GP8's rated values
+    (:data:`GP8_RATED_FORCE_N`, :data:`GP8_RATED_TORQUE_NM`): such a config is refused at load.
     """
 
-    robot_max_force_n: float = bounded(100.0, gt=0, unit="N")
-    robot_max_torque_nm: float = bounded(5.0, gt=0, unit="N·m")
+    robot_max_force_n: float = bounded(GP8_RATED_FORCE_N, gt=0, le=GP8_RATED_FORCE_N, unit="N",
+                                       note="the GP8's rated wrist load, 8 kg")
+    robot_max_torque_nm: float = bounded(5.0, gt=0, le=GP8_RATED_TORQUE_NM, unit="N·m",
+                                         note="the GP8's smallest allowable wrist moment")
     max_down_force_n: float = bounded(20.0, gt=0, unit="N")
     max_up_force_n: float = bounded(20.0, gt=0, unit="N")
     max_lateral_force_n: float = bounded(10.0, gt=0, unit="N")

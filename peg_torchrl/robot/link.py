@@ -17,6 +17,10 @@ scheduler need a margin beyond it) is sent again (at the next tick in real time)
 valid reply has come for ``watchdog_periods`` control periods (3 × 10 ms), the link sends
 safe-stop (``stop_repeats`` copies) and raises :class:`LinkLost`.
 
+Authentication (``link.auth_key_file``): every command carries a truncated HMAC of the
+pre-shared key over the command and the session number the controller sent with its
+answer to START_LINK; a controller that does not say it checks them is refused.
+
 Standard library only (no MuJoCo, no torch).
 """
 
@@ -32,6 +36,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Optional
 
+from peg_torchrl.robot.auth import load_key
 from peg_torchrl.robot.config import LinkConfig, check_host, check_port
 from peg_torchrl.robot.machine import cpu_steal_s
 from peg_torchrl.robot.protocol import (
@@ -148,6 +153,9 @@ class ControllerLink:
             raise ValueError(f"period_s={period_s!r} is invalid: expected > 0 s")
         self.host, self.port, self.period_s = host, int(port), float(period_s)
         self.config = config or LinkConfig()
+        self._key = None if self.config.auth_key_file is None else load_key(self.config.auth_key_file,
+                                                                              "link.auth_key_file")
+        self._session = 0  #: the controller's session number (from its answer to START_LINK)
         self.reply_timeout_s = self.config.reply_timeout_s or REPLY_TIMEOUT_PERIODS * self.period_s
         self.watchdog_s = self.config.watchdog_periods * self.period_s
         self._spin_ns = int(self.config.reply_spin_s * 1e9)
@@ -207,7 +215,8 @@ class ControllerLink:
     def _send(self, mode: Mode, wrench=ZERO6, start_pose=ZERO6) -> tuple[int, int]:
         self._seq = next_seq(self._seq)
         t = time.monotonic_ns()
-        data = encode_command(Command(self._seq, mode, wrench, start_pose, t))
+        session = 0 if mode == Mode.START_LINK else self._session
+        data = encode_command(Command(self._seq, mode, wrench, start_pose, t), self._key, session)
         try:
             self.sock.sendto(data, (self.host, self.port))
         except OSError as e:
@@ -373,12 +382,34 @@ class ControllerLink:
             seq, _ = self._send(Mode.SAFE_STOP)
             self._stop_seqs.add(seq)
 
+    @property
+    def authenticated(self) -> bool:
+        """Whether this link authenticates its commands (``link.auth_key_file`` is set)."""
+        return self._key is not None
+
+    def _check_authentication(self, st: State) -> None:
+        """Refuse a controller whose answer to START_LINK shows the two ends disagree on the key."""
+        where = f"the controller {self.host}:{self.port}"
+        if st.status & Status.AUTH_FAILED:
+            if self._key is None:
+                raise ControllerRefused(
+                    f"{where} takes only authenticated commands: set env.link.auth_key_file to a file "
+                    "holding the controller's key (docs/protocol.md, Authentication)")
+            raise ControllerRefused(
+                f"{where} refused the key in link.auth_key_file={self.config.auth_key_file!r}: the two "
+                "ends hold different keys")
+        if self._key is not None and not st.status & Status.AUTH_REQUIRED:
+            raise ControllerRefused(
+                f"{where} does not check authenticated commands, but link.auth_key_file is set: give the "
+                "controller the same key (or unset auth_key_file on a link that crosses no shared network)")
+
     def start(self) -> State:
         """Open the link (START_LINK, resent every period) and check the controller's
         control period. Raises :class:`ControllerUnreachable` if no reply comes within
         ``connect_timeout_s``, :class:`ControllerRefused` on a mismatched period."""
         self.open()
         self._last_reply_seq = -1
+        self._session = 0
         deadline = time.monotonic_ns() + int(self.config.connect_timeout_s * 1e9)
         tries = 0
         st = refused = None
@@ -387,6 +418,8 @@ class ControllerLink:
             tries += 1
             wait_ns = int(max(self.reply_timeout_s, self.period_s) * 1e9)
             st = self._wait_reply(seq, min(deadline, t_sent + wait_ns))
+            if st is not None:
+                self._check_authentication(st)
             if st is not None and st.status & Status.REFUSED:
                 # another sender's live session: it is ours once that sender has been silent
                 # for the watchdog time (a previous env of this process, a restarted PC)
@@ -410,6 +443,7 @@ class ControllerLink:
         self.stats.accepted += 1
         self._last_good_ns = time.monotonic_ns()
         self.last_state = st
+        self._session = st.session
         expected_us = int(round(self.period_s * 1e6))
         if st.period_us != expected_us:
             raise ControllerRefused(

@@ -4,12 +4,14 @@ Two packet types share a 24-byte header (magic ``b"PEGH"``, version, type, total
 sequence number, echoed sequence number, send timestamp) and end in a CRC32
 (``zlib.crc32`` of every byte before it):
 
-- :class:`Command` (PC → controller, 132 bytes): a mode, the target wrench
+- :class:`Command` (PC → controller, 132 bytes; 148 with the optional authentication tag of
+  :mod:`peg_torchrl.robot.auth`): a mode, the target wrench
   [Fx, Fy, Fz (N), Mx, My, Mz (N·m)] and, for ``RESET``, the start pose
   [x, y, z (mm), roll, pitch, yaw (deg)] of the peg tip in the hole frame.
 - :class:`State` (controller → PC, 212 bytes): the controller state and status flags,
-  its control period, the peg pose, the measured and the applied wrench, and the echo of
-  the command it answers (sequence number and timestamp, so the PC gets the round trip).
+  its control period, the session number, the peg pose, the measured and the applied
+  wrench, and the echo of the command it answers (sequence number and timestamp, so the PC
+  gets the round trip).
 
 :func:`decode` never raises anything but :class:`PacketError`, whose ``reason`` names the
 check that failed (``short``, ``magic``, ``version``, ``type``, ``length``, ``crc``,
@@ -25,20 +27,28 @@ import math
 import struct
 import zlib
 from dataclasses import dataclass
+from typing import Optional
+
+from peg_torchrl.robot.auth import SIGNED_SIZE, TAG_SIZE, command_tag
 
 MAGIC = b"PEGH"
 VERSION = 1
 
 #: Header: magic, version u8, type u8, length u16, seq u32, echo_seq u32, t_send_ns u64.
 HEADER = struct.Struct("<4sBBHIIQ")
-#: Command body: mode u8, 3 reserved bytes, reserved u32, wrench 6 f64, start pose 6 f64.
-COMMAND_BODY = struct.Struct("<B3xI6d6d")
-#: State body: t_echo_ns u64, state u8, 3 reserved, status u32, period_us u32, reserved u32,
+#: Command body: mode u8, flags u8, 2 reserved bytes, reserved u32, wrench 6 f64, start pose 6 f64.
+COMMAND_BODY = struct.Struct("<BB2xI6d6d")
+#: State body: t_echo_ns u64, state u8, 3 reserved, status u32, period_us u32, session u32,
 #: time_ns u64, pose 6 f64, measured wrench 6 f64, applied wrench 6 f64, penetration_um f64.
 STATE_BODY = struct.Struct("<QB3xIIIQ6d6d6dd")
 CRC = struct.Struct("<I")
 
 COMMAND_SIZE = HEADER.size + COMMAND_BODY.size + CRC.size
+#: An authenticated command: the tag (:mod:`peg_torchrl.robot.auth`) between the body and the CRC.
+COMMAND_AUTH_SIZE = COMMAND_SIZE + TAG_SIZE
+#: Command flags (byte 25): the command carries an authentication tag.
+FLAG_AUTH = 1
+assert HEADER.size + COMMAND_BODY.size == SIGNED_SIZE
 STATE_SIZE = HEADER.size + STATE_BODY.size + CRC.size
 MAX_SEQ = 2**32 - 1
 #: Datagrams a receive loop reads before it looks at its deadline again: a flood of junk
@@ -106,6 +116,8 @@ class Status(enum.IntFlag):
     AT_START = 16  #: the peg is at the start pose of the last RESET
     SAFE_STOPPED = 32  #: a safe-stop is latched
     REFUSED = 64  #: this START_LINK was refused: a live session belongs to another sender
+    AUTH_REQUIRED = 128  #: the controller takes only authenticated commands (a key is configured)
+    AUTH_FAILED = 256  #: this START_LINK was refused: its authentication tag was missing or wrong
 
 
 class PacketError(ValueError):
@@ -129,13 +141,15 @@ def _vec6(name: str, values) -> tuple:
 @dataclass(frozen=True)
 class Command:
     """PC → controller. ``wrench`` N and N·m, ``start_pose`` mm and deg, ``t_send_ns`` the
-    PC's monotonic clock (ns) when sent."""
+    PC's monotonic clock (ns) when sent. ``tagged``: a decoded command carried an
+    authentication tag (checked by the receiver with :func:`~peg_torchrl.robot.auth.tag_valid`)."""
 
     seq: int
     mode: Mode
     wrench: tuple = ZERO6
     start_pose: tuple = ZERO6
     t_send_ns: int = 0
+    tagged: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "mode", Mode(self.mode))
@@ -151,7 +165,8 @@ class State:
     ``wrench`` measured [Fx, Fy, Fz (N), Mx, My, Mz (N·m)] at the wrist sensor,
     ``applied_wrench`` the wrench the controller applied over the last period (zero while
     holding), ``time_ns`` controller time since the last RESET (ns), ``period_us`` its
-    control period (µs), ``t_echo_ns`` the answered command's ``t_send_ns``.
+    control period (µs), ``t_echo_ns`` the answered command's ``t_send_ns``, ``session`` the
+    number the controller picked when it accepted the last START_LINK (0: none yet).
     ``penetration_um`` is a simulation diagnostic (µm); a real controller sends 0.
     """
 
@@ -167,6 +182,7 @@ class State:
     t_send_ns: int = 0
     t_echo_ns: int = 0
     penetration_um: float = 0.0
+    session: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "state", ControllerState(self.state))
@@ -183,16 +199,21 @@ def _seal(body: bytes) -> bytes:
     return body + CRC.pack(zlib.crc32(body))
 
 
-def encode_command(cmd: Command) -> bytes:
-    """The 132 bytes of ``cmd``."""
-    head = _header(PacketType.COMMAND, COMMAND_SIZE, cmd.seq, 0, cmd.t_send_ns)
-    return _seal(head + COMMAND_BODY.pack(int(cmd.mode), 0, *cmd.wrench, *cmd.start_pose))
+def encode_command(cmd: Command, key: Optional[bytes] = None, session: int = 0) -> bytes:
+    """The 132 bytes of ``cmd``; with ``key``, the 148 bytes of it authenticated for
+    ``session`` (0 for START_LINK)."""
+    if key is None:
+        head = _header(PacketType.COMMAND, COMMAND_SIZE, cmd.seq, 0, cmd.t_send_ns)
+        return _seal(head + COMMAND_BODY.pack(int(cmd.mode), 0, 0, *cmd.wrench, *cmd.start_pose))
+    head = _header(PacketType.COMMAND, COMMAND_AUTH_SIZE, cmd.seq, 0, cmd.t_send_ns)
+    signed = head + COMMAND_BODY.pack(int(cmd.mode), FLAG_AUTH, 0, *cmd.wrench, *cmd.start_pose)
+    return _seal(signed + command_tag(key, session, signed))
 
 
 def encode_state(st: State) -> bytes:
     """The 212 bytes of ``st``."""
     head = _header(PacketType.STATE, STATE_SIZE, st.seq, st.echo_seq, st.t_send_ns)
-    body = STATE_BODY.pack(st.t_echo_ns, int(st.state), int(st.status), st.period_us, 0, st.time_ns,
+    body = STATE_BODY.pack(st.t_echo_ns, int(st.state), int(st.status), st.period_us, st.session, st.time_ns,
                            *st.pose, *st.wrench, *st.applied_wrench, st.penetration_um)
     return _seal(head + body)
 
@@ -205,7 +226,7 @@ def encode(packet: Command | State) -> bytes:
     raise TypeError(f"packet={packet!r} is invalid: expected a Command or a State")
 
 
-_SIZES = {PacketType.COMMAND: COMMAND_SIZE, PacketType.STATE: STATE_SIZE}
+_SIZES = {PacketType.COMMAND: (COMMAND_SIZE, COMMAND_AUTH_SIZE), PacketType.STATE: (STATE_SIZE,)}
 
 
 def decode(data: bytes, expect: PacketType | None = None) -> Command | State:
@@ -222,26 +243,33 @@ def decode(data: bytes, expect: PacketType | None = None) -> Command | State:
     if ptype not in _SIZES or (expect is not None and ptype != expect):
         wanted = [int(expect)] if expect is not None else sorted(int(t) for t in _SIZES)
         raise PacketError("type", f"packet type {ptype} is invalid: expected one of {wanted}")
-    size = _SIZES[PacketType(ptype)]
-    if len(data) != size or length != size:
+    sizes = _SIZES[PacketType(ptype)]
+    size = len(data)
+    if size not in sizes or length != size:
         raise PacketError("length", f"{PacketType(ptype).name} of {len(data)} bytes (length field "
-                                    f"{length}) is invalid: expected {size}")
+                                    f"{length}) is invalid: expected {' or '.join(map(str, sizes))}")
     (crc,) = CRC.unpack_from(data, size - CRC.size)
     if crc != zlib.crc32(data[: size - CRC.size]):
         raise PacketError("crc", f"CRC32 {crc:#010x} is invalid: expected "
                                  f"{zlib.crc32(data[: size - CRC.size]):#010x}")
     try:
         if ptype == PacketType.COMMAND:
-            mode, _, *values = COMMAND_BODY.unpack_from(data, HEADER.size)
+            mode, flags, _, *values = COMMAND_BODY.unpack_from(data, HEADER.size)
+            tagged = size == COMMAND_AUTH_SIZE
+            want = FLAG_AUTH if tagged else 0
+            if flags != want:
+                raise ValueError(f"command flags {flags:#x} are invalid: expected {want:#x} in a "
+                                 f"{size}-byte command")
             _finite("wrench/start_pose", values)
-            return Command(seq, Mode(mode), tuple(values[:6]), tuple(values[6:]), t_send_ns)
-        t_echo, state, status, period_us, _, time_ns, *values = STATE_BODY.unpack_from(data, HEADER.size)
+            return Command(seq, Mode(mode), tuple(values[:6]), tuple(values[6:]), t_send_ns, tagged)
+        body = STATE_BODY.unpack_from(data, HEADER.size)
+        t_echo, state, status, period_us, session, time_ns, *values = body
         _finite("pose/wrench", values)
         if status & ~int(_ALL_STATUS):
             raise ValueError(f"status flags {status:#x} are invalid: expected bits of {int(_ALL_STATUS):#x}")
         return State(seq, echo_seq, ControllerState(state), Status(status), tuple(values[:6]),
                      tuple(values[6:12]), tuple(values[12:18]), period_us, time_ns, t_send_ns, t_echo,
-                     values[18])
+                     values[18], session)
     except ValueError as e:  # unknown mode/state, non-finite numbers, bad flags
         raise PacketError("value", str(e)) from None
 
