@@ -14,10 +14,28 @@ process), in real time (100 Hz, the 30 ms watchdog):
 5. after an idle gap (``--idle-gaps``): the first round trip; and ``--stall-probe`` seconds
    of 1 ms sleeps: how late this machine wakes a sleeping process, its stalls over 10 ms
    and how many of them the host caused (CPU steal time while they lasted), plus the
-   steal time over the whole benchmark.
+   steal time over the whole benchmark;
+6. attacks (``docs/protocol.md``), stop latency p50/max under each, target 31 ms
+   (3 periods + 1 ms):
 
-    python benchmarks/link.py                    # all four, about 3 minutes
+   - ``flood-pc``: a controller (its own process) that answers, then goes silent while it
+     floods the PC with junk from its own address at full speed: last valid reply →
+     the PC's safe-stop;
+   - ``flood-controller``: a junk flood at full speed from another local process to
+     ``peg-robot-emulator`` while the PC runs, then falls silent: last command → the
+     controller's watchdog hold;
+   - ``hijack``: mid-episode, a second local sender sends START_LINK and a RUN at −100 N:
+     refused (``REFUSED`` read back) or not, and the largest force the controller applied;
+     then the owner falls silent (last command → watchdog hold);
+   - ``slow``: 20 episodes of the scripted expert against a controller that answers 9 ms
+     after each command (``reply_delay_s=0.009``): links lost (target 0);
+   - ``wrap``: both sequence counters a few packets before 2³² − 1, an episode through the
+     wrap (in-process emulator, lock-step): commands answered, then the PC falls silent
+     (last command → watchdog hold).
+
+    python benchmarks/link.py                    # everything, about 6 minutes
     python benchmarks/link.py --rtt 500 --episodes 5 --cuts 10 --out link.json
+    python benchmarks/link.py --only flood-pc flood-controller hijack slow wrap   # the attacks
 
 Task: 50 µm clearance, 3 mm deep hole, 2.5 s episodes (the scripted expert inserts in
 about 1.2 s); safety limit 8 N downward against the 10 N push, so the clamp is active.
@@ -31,8 +49,10 @@ import json
 import logging
 import os
 import random
+import re
 import select
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -46,17 +66,24 @@ from peg_torchrl.envs.hardware import make_hardware_env
 from peg_torchrl.robot import FaultConfig, FaultProxy, LinkLost
 from peg_torchrl.robot.link import ControllerLink, LinkConfig
 from peg_torchrl.robot.machine import cpu_steal_s
-from peg_torchrl.robot.protocol import Mode
+from peg_torchrl.robot.protocol import MAX_SEQ, Command, ControllerState, Mode, Status, decode, encode_command
 
 TASK_ARGS = ["clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5"]
 TASK = dict(clearance_um=50.0, task={"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}})
 LIMIT_N = 8.0
 
 
-def start_emulator() -> tuple[subprocess.Popen, int]:
+SECTIONS = ("rtt", "idle", "loss", "cut", "fuzz", "flood-pc", "flood-controller", "hijack", "slow", "wrap")
+TARGET_STOP_MS = 31.0  # 3 periods + 1 ms
+START = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+PUSH = (0.0, 0.0, -5.0, 0.0, 0.0, 0.0)
+
+
+def start_emulator(*extra: str, log_level: str = "ERROR") -> tuple[subprocess.Popen, int]:
     exe = Path(sys.executable).parent / "peg-robot-emulator"
-    proc = subprocess.Popen([str(exe), "port=0", "log_level=ERROR", *TASK_ARGS], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env={**os.environ, "MUJOCO_GL": "egl"})
+    proc = subprocess.Popen([str(exe), "port=0", f"log_level={log_level}", *TASK_ARGS, *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "MUJOCO_GL": "egl"})
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
         if select.select([proc.stdout], [], [], 0.5)[0]:
@@ -69,11 +96,275 @@ def start_emulator() -> tuple[subprocess.Popen, int]:
 
 def stop_emulator(proc: subprocess.Popen) -> dict:
     proc.send_signal(signal.SIGTERM)
-    out, _ = proc.communicate(timeout=20)
+    out, err = proc.communicate(timeout=20)
     line = [x for x in out.splitlines() if "stopped; counters" in x][-1]
     counters = ast.literal_eval(line.split("counters ", 1)[1].split("; max")[0])
     applied = ast.literal_eval(line.split("max |applied wrench| ", 1)[1].split(" (N")[0])
-    return {"returncode": proc.returncode, "counters": counters, "max_abs_applied": applied}
+    trips = [float(m) for m in re.findall(r"watchdog: no command for ([0-9.]+) ms", err)]
+    return {"returncode": proc.returncode, "counters": counters, "max_abs_applied": applied,
+            "watchdog_trips_ms": trips}
+
+
+def latency(samples_ms: list) -> dict:
+    """p50/max of stop latencies (ms) and how many are within the 31 ms target."""
+    if not samples_ms:
+        return {"n": 0, "p50_ms": None, "max_ms": None, "within_target": 0}
+    return {"n": len(samples_ms), "p50_ms": float(np.median(samples_ms)), "max_ms": float(max(samples_ms)),
+            "within_target": sum(1 for v in samples_ms if v <= TARGET_STOP_MS),
+            "samples_ms": [round(v, 2) for v in samples_ms]}
+
+
+def _latency_text(r: dict) -> str:
+    if not r["n"]:
+        return "no stop measured"
+    return (f"stop latency p50 {r['p50_ms']:.1f} ms, max {r['max_ms']:.1f} ms, "
+            f"{r['within_target']}/{r['n']} within {TARGET_STOP_MS:g} ms")
+
+
+# A controller that answers RUNNING to every command until it has answered ``answer`` of
+# them since its last START_LINK, then floods its PC with junk from its own socket for
+# ``flood_s`` seconds at full speed, drops what arrived meanwhile and answers again.
+_FLOODING_CONTROLLER = """
+import os, socket, sys, time
+from peg_torchrl.robot.protocol import (ControllerState, Mode, PacketError, PacketType, State, decode,
+                                       encode_state)
+answer, flood_s = int(sys.argv[1]), float(sys.argv[2])
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+sock.bind(("127.0.0.1", 0))
+print("port", sock.getsockname()[1], flush=True)
+seq = answered = floods = 0
+junk = os.urandom(212)
+while True:
+    data, addr = sock.recvfrom(4096)
+    try:
+        cmd = decode(data, expect=PacketType.COMMAND)
+    except PacketError:
+        continue
+    if cmd.mode == Mode.START_LINK:
+        answered = 0
+    if answered >= answer:
+        end = time.monotonic() + flood_s
+        while time.monotonic() < end:
+            for _ in range(64):
+                try:
+                    sock.sendto(junk, addr)
+                except OSError:
+                    pass
+        sock.setblocking(False)
+        try:
+            while True:
+                sock.recvfrom(4096)
+        except BlockingIOError:
+            pass
+        sock.setblocking(True)
+        answered = 0
+        floods += 1
+        print("flooded", floods, flush=True)
+        continue
+    seq += 1
+    answered += 1
+    sock.sendto(encode_state(State(seq=seq, echo_seq=cmd.seq, state=ControllerState.RUNNING,
+                                   period_us=10_000, t_echo_ns=cmd.t_send_ns)), addr)
+"""
+
+# Junk at full speed to 127.0.0.1:PORT from one socket, until killed.
+_FLOODER = """
+import os, socket, sys
+sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+target = ("127.0.0.1", int(sys.argv[1]))
+junk = [os.urandom(132), bytes(132), os.urandom(7)]
+print("flooding", flush=True)
+while True:
+    for data in junk:
+        try:
+            sock.sendto(data, target)
+        except OSError:
+            pass
+"""
+
+
+def _process(code: str, *args: str, ready: str) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        if select.select([proc.stdout], [], [], 0.5)[0]:
+            line = proc.stdout.readline()
+            if line.startswith(ready):
+                return proc, line
+    proc.kill()
+    raise RuntimeError(f"{code.splitlines()[1][:40]}... did not start: {proc.stderr.read()}")
+
+
+def flood_at_pc(trials: int) -> dict:
+    """The controller falls silent and floods the PC from its own address: last valid reply
+    → the PC's safe-stop (``LinkLost``), per trial."""
+    proc, line = _process(_FLOODING_CONTROLLER, "50", "0.3", ready="port")
+    port = int(line.split()[1])
+    samples, junk = [], 0
+    try:
+        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True))
+        with link:
+            for _ in range(trials):
+                link.start()
+                before = sum(link.stats.malformed.values())
+                try:
+                    for _ in range(1000):
+                        link.exchange(Mode.RUN, PUSH)
+                except LinkLost:
+                    samples.append((link.lost_at_ns - link.last_good_ns) / 1e6)
+                junk += sum(link.stats.malformed.values()) - before
+                time.sleep(0.4)  # the flood ends; its junk drains on the next start
+    finally:
+        proc.kill()
+        proc.wait()
+    return {**latency(samples), "trials": trials, "junk_read_by_pc": junk}
+
+
+def _silent_episode(link: ControllerLink, steps: int) -> int:
+    """RESET, ``steps`` RUNs, then silence: returns the RUNs answered before it."""
+    link.exchange(Mode.RESET, start_pose=START)
+    for _ in range(steps):
+        link.exchange(Mode.RUN, PUSH)
+    time.sleep(0.1)  # silence: the controller's watchdog holds within 30 ms
+    return steps
+
+
+def flood_at_controller(trials: int) -> dict:
+    """A junk flood from another local process to the emulator while the PC runs 30 RUNs
+    and falls silent: the controller's watchdog latency (its log), links lost meanwhile."""
+    emu, port = start_emulator(log_level="WARNING")
+    flooder, _ = _process(_FLOODER, str(port), ready="flooding")
+    lost = 0
+    try:
+        time.sleep(0.2)
+        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True))
+        with link:
+            for _ in range(trials):
+                try:
+                    link.start()
+                    _silent_episode(link, 30)
+                except LinkLost:
+                    lost += 1
+                    time.sleep(0.1)
+    finally:
+        flooder.kill()
+        flooder.wait()
+        e = stop_emulator(emu)
+    junk = sum(v for k, v in e["counters"].items() if k.startswith("malformed_") or k == "foreign")
+    return {**latency(e["watchdog_trips_ms"]), "trials": trials, "pc_links_lost_during_flood": lost,
+            "junk_dropped_by_controller": junk, "received": e["counters"].get("received", 0)}
+
+
+def hijack(trials: int, seed: int) -> dict:
+    """Mid-episode, a second local sender: START_LINK (is REFUSED read back?) and a RUN at
+    −100 N; the owner's RUNs go on, then it falls silent (watchdog latency)."""
+    rng = random.Random(seed)
+    emu, port = start_emulator(log_level="WARNING")
+    refused = answered_other = owner_lost = 0
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.bind(("127.0.0.1", 0))
+    raw.settimeout(0.2)
+    try:
+        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True))
+        with link:
+            for k in range(trials):
+                try:
+                    link.start()
+                    link.exchange(Mode.RESET, start_pose=START)
+                    at = rng.randrange(2, 30)
+                    for i in range(40):
+                        if i == at:
+                            to = ("127.0.0.1", port)
+                            raw.sendto(encode_command(Command(seq=1000 + k, mode=Mode.START_LINK)), to)
+                            raw.sendto(encode_command(Command(seq=1001 + k, mode=Mode.RUN,
+                                                              wrench=(0, 0, -100.0, 0, 0, 0))), to)
+                        link.exchange(Mode.RUN, PUSH)
+                    time.sleep(0.1)
+                except LinkLost:
+                    owner_lost += 1
+                try:
+                    st = decode(raw.recv(4096))
+                    if st.status & Status.REFUSED:
+                        refused += 1
+                    else:
+                        answered_other += 1
+                except (TimeoutError, OSError, ValueError):
+                    pass
+                raw.settimeout(0.01)
+                try:  # anything more the hijacker got (an answer to its RUN would mean it moved)
+                    while True:
+                        raw.recv(4096)
+                        answered_other += 1
+                except (TimeoutError, OSError):
+                    raw.settimeout(0.2)
+    finally:
+        raw.close()
+        e = stop_emulator(emu)
+    return {**latency(e["watchdog_trips_ms"]), "attempts": trials, "refused": refused,
+            "hijacker_answered_otherwise": answered_other, "owner_links_lost": owner_lost,
+            "max_applied_fz_n": e["max_abs_applied"][2], "start_link_refused": e["counters"].get(
+                "start_link_refused", 0)}
+
+
+def slow_controller(n_episodes: int, seed: int, delay_s: float = 0.009) -> dict:
+    """Episodes of the scripted expert in real time against a controller that answers
+    ``delay_s`` after each command."""
+    emu, port = start_emulator(f"reply_delay_s={delay_s}")
+    lost = completed = success = 0
+    try:
+        env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK, link={"realtime": True})
+        policy = ScriptedExpert(seed=seed).as_module()
+        for _ in range(n_episodes):
+            try:
+                td = env.reset()
+                while True:
+                    td = env.step(policy(td))
+                    if bool(td["next", "done"]):
+                        completed += 1
+                        success += bool(td["next", "terminated"])
+                        break
+                    td = td["next"]
+            except LinkLost:
+                lost += 1
+                time.sleep(0.05)
+        s = env.base_env.link.stats.summary()
+        env.close()
+    finally:
+        e = stop_emulator(emu)
+    return {"delay_s": delay_s, "episodes": n_episodes, "completed": completed, "successes": success,
+            "link_lost": lost, "missed": s["missed"], "rtt_us_p50": s["rtt_us_p50"],
+            "rtt_us_max": s["rtt_us_max"],
+            "emulator_returncode": e["returncode"]}
+
+
+def sequence_wrap(steps: int = 40) -> dict:
+    """Both counters a few packets before 2³² − 1, ``steps`` RUNs through the wrap, then
+    silence (in-process emulator, lock-step: this case is about the numbers)."""
+    from peg_torchrl.emulator import EmulatorConfig, RobotEmulator
+    from peg_torchrl.envs.config import TaskConfig
+
+    task = TaskConfig.from_overrides(clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5)
+    with RobotEmulator(task, EmulatorConfig(port=0)) as emu:
+        link = ControllerLink("127.0.0.1", emu.address[1], 0.01, LinkConfig(realtime=False))
+        with link:
+            link.start()
+            link.exchange(Mode.RESET, start_pose=START)
+            link._seq = emu._last_cmd_seq = MAX_SEQ - steps // 2  # next commands: ... 2³² − 1, 1, 2 ...
+            link._last_reply_seq = emu._seq = MAX_SEQ - steps // 2 + 1
+            answered, lost = 0, 0
+            try:
+                for _ in range(steps):
+                    st = link.exchange(Mode.RUN, PUSH)
+                    answered += st.state == ControllerState.RUNNING
+            except LinkLost:
+                lost += 1
+            last = emu.events.last_command_ns
+            time.sleep(0.1)
+            trips = [(t - last) / 1e6 for t in emu.events.watchdog_trips_ns]
+            wrapped = link._seq < steps and emu._seq < steps
+    return {**latency(trips[:1]), "runs": steps, "answered_running": answered, "link_lost": lost,
+            "both_wrapped": wrapped}
 
 
 def round_trip(port: int, n: int, spin_s: float = LinkConfig.reply_spin_s) -> dict:
@@ -250,11 +541,15 @@ def fuzz(port: int, n: int, seed: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS), help="sections to run")
     ap.add_argument("--rtt", type=int, default=1000, help="exchanges per round-trip measurement")
     ap.add_argument("--episodes", type=int, default=10, help="episodes per loss level")
     ap.add_argument("--losses", type=float, nargs="+", default=[0.0, 0.05, 0.20, 0.50])
     ap.add_argument("--cuts", type=int, default=20)
     ap.add_argument("--fuzz", type=int, default=10_000)
+    ap.add_argument("--floods", type=int, default=20, help="trials of each flood case")
+    ap.add_argument("--hijacks", type=int, default=20, help="hijack attempts (one per episode)")
+    ap.add_argument("--slow-episodes", type=int, default=20, help="episodes against the 9 ms controller")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--idle-gaps", type=float, nargs="*", default=[0.05, 0.2, 1.0],
                     help="idle gaps (s) before the first-command round trips")
@@ -264,19 +559,69 @@ def main() -> None:
     ap.add_argument("--stall-probe", type=float, default=20.0, help="seconds of 1 ms sleeps (stall probe)")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args()
+    only = set(args.only)
     torch.set_num_threads(1)
     # every clamp and stop is counted in the figures below; keep the console to the figures
     logging.getLogger("peg_torchrl.hardware").setLevel(logging.CRITICAL)
     results = {"load_average": os.getloadavg(), "cpus": os.cpu_count()}
     steal0, t0 = cpu_steal_s(), time.monotonic()
+    if only & {"rtt", "idle", "loss", "cut", "fuzz"}:
+        shared(args, only, results)
+    if "flood-pc" in only:
+        results["flood_pc"] = r = flood_at_pc(args.floods)
+        print(f"flood at the PC (silent controller flooding from its own address, {r['trials']} trials): "
+              f"{_latency_text(r)}; {r['junk_read_by_pc']} junk datagrams read by the PC", flush=True)
+    if "flood-controller" in only:
+        results["flood_controller"] = r = flood_at_controller(args.floods)
+        print(f"flood at the controller (junk from another local process, {r['trials']} trials): "
+              f"{_latency_text(r)} (watchdog hold); {r['junk_dropped_by_controller']} junk datagrams "
+              "dropped, "
+              f"{r['pc_links_lost_during_flood']} PC links lost during the flood", flush=True)
+    if "hijack" in only:
+        results["hijack"] = r = hijack(args.hijacks, args.seed)
+        print(f"hijack (START_LINK + RUN -100 N from a second sender): {r['refused']}/{r['attempts']} "
+              "refused "
+              f"(REFUSED read back), {r['hijacker_answered_otherwise']} other answers to it; max applied Fz "
+              f"{r['max_applied_fz_n']:.2f} N (the owner pushes 5 N); owner links lost "
+              f"{r['owner_links_lost']}; "
+              f"then silence: {_latency_text(r)}", flush=True)
+    if "slow" in only:
+        results["slow"] = r = slow_controller(args.slow_episodes, args.seed)
+        print(f"controller answering {r['delay_s'] * 1e3:g} ms after each command: "
+              f"{r['completed']}/{r['episodes']} "
+              f"episodes completed ({r['successes']} inserted), {r['link_lost']} links lost, {r['missed']} "
+              f"replies missed; round trip p50 {r['rtt_us_p50']:.0f} us, max {r['rtt_us_max']:.0f} us",
+              flush=True)
+    if "wrap" in only:
+        results["wrap"] = r = sequence_wrap()
+        print(f"sequence wrap (both ends past 2^32 - 1): {r['answered_running']}/{r['runs']} RUNs answered, "
+              f"{r['link_lost']} links lost, both wrapped: {r['both_wrapped']}; then silence: "
+              f"{_latency_text(r)}",
+              flush=True)
+    steal1 = cpu_steal_s()
+    if steal0 is not None and steal1 is not None:
+        wall = time.monotonic() - t0
+        results["cpu_steal_s"] = steal1 - steal0
+        share = (steal1 - steal0) / (wall * os.cpu_count()) * 100
+        print(f"CPU steal time during the benchmark: {steal1 - steal0:.1f} s over {wall:.0f} s x "
+              f"{os.cpu_count()} CPUs ({share:.1f} %)", flush=True)
+    if args.out:
+        args.out.write_text(json.dumps(results, indent=2))
+        print(f"saved {args.out}")
+
+
+def shared(args, only: set, results: dict) -> None:
+    """Sections 1-5, on one emulator process."""
     proc, port = start_emulator()
     try:
-        results["round_trip"] = rtt = round_trip(port, args.rtt, args.reply_spin)
-        for mode, r in rtt.items():
-            print(f"round trip {mode:4s} ({r['n']} at 100 Hz): p50 {r['rtt_us_p50']:.0f} us, p99 "
-                  f"{r['rtt_us_p99']:.0f} us, max {r['rtt_us_max']:.0f} us; loop {r['loop_rate_hz']:.2f} Hz, "
-                  f"send lateness p99 {r['lateness_us_p99']:.0f} us, missed {r['missed']}", flush=True)
-        if args.idle_gaps:
+        if "rtt" in only:
+            results["round_trip"] = rtt = round_trip(port, args.rtt, args.reply_spin)
+            for mode, r in rtt.items():
+                print(f"round trip {mode:4s} ({r['n']} at 100 Hz): p50 {r['rtt_us_p50']:.0f} us, p99 "
+                      f"{r['rtt_us_p99']:.0f} us, max {r['rtt_us_max']:.0f} us; loop "
+                      f"{r['loop_rate_hz']:.2f} Hz, "
+                      f"send lateness p99 {r['lateness_us_p99']:.0f} us, missed {r['missed']}", flush=True)
+        if "idle" in only and args.idle_gaps:
             idle = after_idle(port, args.idle_gaps, args.idle_samples, args.stall_probe)
             results["after_idle"] = idle
             for gap, r in idle.items():
@@ -290,38 +635,34 @@ def main() -> None:
                 else:
                     print(f"first round trip after {gap} s idle ({r['n']}): p50 {r['rtt_us_p50']:.0f} us, "
                           f"max {r['rtt_us_max']:.0f} us", flush=True)
-        results["loss"] = []
-        for loss in args.losses:
-            r = episodes_under_loss(port, loss, args.episodes, args.seed)
-            results["loss"].append(r)
-            print(f"loss {loss * 100:4.0f} %: {r['completed']}/{r['episodes']} episodes completed "
-                  f"({r['successes']} inserted), {r['safe_stops']} safe-stops ({r['link_lost']} link lost, "
-                  f"{r['link_lost_by_controller_watchdog']} of them by the controller's watchdog), "
-                  f"max Fz sent {r['max_sent_fz_n']:.3f} N / applied {r['max_applied_fz_n']:.3f} N "
-                  f"(limit {LIMIT_N:g} N)", flush=True)
-        results["cut"] = c = cut_to_stop(port, args.cuts, args.seed)
-        print(f"link cut -> safe-stop ({c['stopped']}/{c['cuts']} cuts): "
-              f"p50 {c['cut_to_safe_stop_ms_p50']:.1f} ms, min {c['cut_to_safe_stop_ms_min']:.1f} ms, "
-              f"max {c['cut_to_safe_stop_ms_max']:.1f} ms", flush=True)
-        results["fuzz"] = f = fuzz(port, args.fuzz, args.seed)
+        if "loss" in only:
+            results["loss"] = []
+            for loss in args.losses:
+                r = episodes_under_loss(port, loss, args.episodes, args.seed)
+                results["loss"].append(r)
+                print(f"loss {loss * 100:4.0f} %: {r['completed']}/{r['episodes']} episodes completed "
+                      f"({r['successes']} inserted), {r['safe_stops']} safe-stops ({r['link_lost']} "
+                      "link lost, "
+                      f"{r['link_lost_by_controller_watchdog']} of them by the controller's watchdog), "
+                      f"max Fz sent {r['max_sent_fz_n']:.3f} N / applied {r['max_applied_fz_n']:.3f} N "
+                      f"(limit {LIMIT_N:g} N)", flush=True)
+        if "cut" in only:
+            results["cut"] = c = cut_to_stop(port, args.cuts, args.seed)
+            print(f"link cut -> safe-stop ({c['stopped']}/{c['cuts']} cuts): "
+                  f"p50 {c['cut_to_safe_stop_ms_p50']:.1f} ms, min {c['cut_to_safe_stop_ms_min']:.1f} ms, "
+                  f"max {c['cut_to_safe_stop_ms_max']:.1f} ms", flush=True)
+        if "fuzz" in only:
+            results["fuzz"] = fuzz(port, args.fuzz, args.seed)
     finally:
         results["emulator"] = e = stop_emulator(proc)
-    f = results["fuzz"]
-    bad = sum(v for k, v in e["counters"].items() if k.startswith("malformed_") or k == "foreign")
-    print(f"fuzz: {f['sent_to_pc']} packets to the PC ({f['pc_dropped_malformed']} dropped as malformed), "
-          f"{f['sent_to_controller']} to the emulator ({bad} dropped as malformed/foreign), "
-          f"{f['link_lost_meanwhile']} watchdog stops meanwhile; "
-          f"emulator exit code {e['returncode']}", flush=True)
-    steal1 = cpu_steal_s()
-    if steal0 is not None and steal1 is not None:
-        wall = time.monotonic() - t0
-        results["cpu_steal_s"] = steal1 - steal0
-        share = (steal1 - steal0) / (wall * os.cpu_count()) * 100
-        print(f"CPU steal time during the benchmark: {steal1 - steal0:.1f} s over {wall:.0f} s x "
-              f"{os.cpu_count()} CPUs ({share:.1f} %)", flush=True)
-    if args.out:
-        args.out.write_text(json.dumps(results, indent=2))
-        print(f"saved {args.out}")
+    if "fuzz" in only:
+        f = results["fuzz"]
+        bad = sum(v for k, v in e["counters"].items() if k.startswith("malformed_") or k == "foreign")
+        print(f"fuzz: {f['sent_to_pc']} packets to the PC ({f['pc_dropped_malformed']} dropped as "
+              "malformed), "
+              f"{f['sent_to_controller']} to the emulator ({bad} dropped as malformed/foreign), "
+              f"{f['link_lost_meanwhile']} watchdog stops meanwhile; "
+              f"emulator exit code {e['returncode']}", flush=True)
 
 
 if __name__ == "__main__":

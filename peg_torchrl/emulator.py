@@ -85,7 +85,9 @@ class EmulatorConfig:
     clamped and flagged ``LIMIT_HIT``). ``session_timeout_s``: a linked PC silent this
     long is forgotten (another may then START_LINK). ``auth_key_file``: the pre-shared key
     every command must be authenticated with (``docs/protocol.md``, "Authentication";
-    ``None``: commands are not authenticated).
+    ``None``: commands are not authenticated). ``reply_delay_s``: each answer leaves this
+    long after its command arrived (a controller that reports at the end of its servo tick;
+    the spec allows up to one period).
     """
 
     host: str = "127.0.0.1"
@@ -101,6 +103,7 @@ class EmulatorConfig:
     workspace_z_min_mm: float = bounded(-30.0, unit="mm")
     workspace_z_max_mm: float = bounded(50.0, unit="mm")
     auth_key_file: Optional[str] = None
+    reply_delay_s: float = bounded(0.0, ge=0, unit="s", note="after the command arrived")
 
     def reset_target_outside(self, pose) -> Optional[str]:
         """Why a RESET target (tip pose, hole frame) lies outside the controller's box, or None."""
@@ -163,6 +166,8 @@ class RobotEmulator(Serving):
         self.estop = False  #: the emulated emergency stop (press_estop / release_estop, SIGUSR1)
         self.key = None if self.config.auth_key_file is None else load_key(self.config.auth_key_file)
         self.session = 0  #: picked at every accepted START_LINK, sent in every reply
+        self._arrived_ns = 0  #: when the datagram being handled arrived (monotonic ns)
+        self._delay_ns = int(self.config.reply_delay_s * 1e9)
         self._stop = threading.Event()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -232,6 +237,7 @@ class RobotEmulator(Serving):
                 log.debug("emulator: receive error %s", e)
                 continue
             self.counts["received"] += 1
+            self._arrived_ns = time.monotonic_ns()
             self._handle(data, addr)
             self._check_watchdog()
 
@@ -392,6 +398,8 @@ class RobotEmulator(Serving):
                    period_us=self.period_us, time_ns=int(round(self.steps * self.period_s * 1e9)),
                    t_send_ns=time.monotonic_ns(), t_echo_ns=cmd.t_send_ns, penetration_um=values[18],
                    session=self.session)
+        if self._delay_ns:
+            self._wait_until(self._arrived_ns + self._delay_ns)
         try:
             self.sock.sendto(encode_state(st), addr)
         except OSError as e:
@@ -400,7 +408,15 @@ class RobotEmulator(Serving):
         else:
             self.counts["replies"] += 1
 
-    # --- thread helpers -----------------------------------------------------------
+    @staticmethod
+    def _wait_until(t_ns: int) -> None:
+        """Sleep, then spin the last millisecond (a sleeping process wakes late)."""
+        while True:
+            left = t_ns - time.monotonic_ns()
+            if left <= 0:
+                return
+            if left > 1_500_000:
+                time.sleep((left - 1_000_000) / 1e9)
 
 
 # --- peg-robot-emulator ---------------------------------------------------------------
@@ -412,7 +428,7 @@ class EmulatorAppConfig(EmulatorConfig):
 
     ``host``, ``port`` (0: any free port), ``peer_host``, ``watchdog_periods``,
     ``robot_max_force_n``, ``robot_max_torque_nm``, ``session_timeout_s``, ``workspace_*``,
-    ``auth_key_file`` as :class:`EmulatorConfig`; ``clearance_um`` and ``task.*`` the simulated task (as
+    ``auth_key_file``, ``reply_delay_s`` as :class:`EmulatorConfig`; ``clearance_um`` and ``task.*`` the simulated task (as
     ``env.clearance_um`` / ``env.task.*`` of ``env=sim``); ``duration_s``: stop after
     this long (``null``: until SIGINT/SIGTERM); ``log_level``.
     """
@@ -435,7 +451,8 @@ SIGUSR1 presses / releases the emulated emergency stop; SIGINT/SIGTERM stop the 
 
 keys: host, port (0: a free port), peer_host (null: any sender), watchdog_periods,
 robot_max_force_n, robot_max_torque_nm, session_timeout_s, workspace_xy_mm, workspace_z_min_mm,
-workspace_z_max_mm, auth_key_file (a file with the pre-shared key), clearance_um, task.<group>.<field>
+workspace_z_max_mm, auth_key_file (a file with the pre-shared key), reply_delay_s (answer this
+long after each command arrived), clearance_um, task.<group>.<field>
 (as env.task.* of env=sim), duration_s, log_level.
 """
 

@@ -524,3 +524,17 @@ def test_one_session_owner_a_newcomer_is_refused_and_any_sender_may_stop():
             assert emu.state == ControllerState.SAFE_STOPPED and emu.counts["foreign_safe_stop"] == 1
             time.sleep(0.3)  # the owner silent for more than the watchdog time
             assert newcomer.start().state != ControllerState.RUNNING  # linked now
+
+
+def test_the_emulator_answers_reply_delay_s_after_each_command():
+    from peg_torchrl.robot import ControllerLink, LinkConfig
+
+    with pytest.raises(ValueError, match=r"reply_delay_s=-0.001 is invalid: expected >= 0 s"):
+        EmulatorConfig(reply_delay_s=-0.001)
+    with RobotEmulator(task_config(), EmulatorConfig(port=0, watchdog_periods=100, reply_delay_s=0.006)) as emu:
+        with ControllerLink("127.0.0.1", emu.address[1], 0.01, LinkConfig(**LOOSE)) as link:
+            link.start()
+            link.exchange(Mode.RESET, start_pose=(0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+            for _ in range(5):
+                link.exchange(Mode.RUN, (0.0, 0.0, -5.0, 0.0, 0.0, 0.0))
+            assert min(link.stats.rtt_ns) >= 6_000_000  # never before the delay

@@ -383,6 +383,12 @@ class ControllerLink:
             self._stop_seqs.add(seq)
 
     @property
+    def last_good_ns(self) -> Optional[int]:
+        """Monotonic time (ns) of the last valid reply (or of the first send after an idle
+        gap): the watchdog counts from it; :attr:`lost_at_ns` minus it is the stop latency."""
+        return self._last_good_ns
+
+    @property
     def authenticated(self) -> bool:
         """Whether this link authenticates its commands (``link.auth_key_file`` is set)."""
         return self._key is not None
