@@ -63,7 +63,7 @@ import torch
 
 from peg_torchrl.envs import ScriptedExpert
 from peg_torchrl.envs.hardware import make_hardware_env
-from peg_torchrl.robot import FaultConfig, FaultProxy, LinkLost
+from peg_torchrl.robot import ControllerUnreachable, FaultConfig, FaultProxy, LinkLost
 from peg_torchrl.robot.link import ControllerLink, LinkConfig
 from peg_torchrl.robot.machine import cpu_steal_s
 from peg_torchrl.robot.protocol import MAX_SEQ, Command, ControllerState, Mode, Status, decode, encode_command
@@ -101,8 +101,9 @@ def stop_emulator(proc: subprocess.Popen) -> dict:
     counters = ast.literal_eval(line.split("counters ", 1)[1].split("; max")[0])
     applied = ast.literal_eval(line.split("max |applied wrench| ", 1)[1].split(" (N")[0])
     trips = [float(m) for m in re.findall(r"watchdog: no command for ([0-9.]+) ms", err)]
+    stops = [float(m) for m in re.findall(r"SAFE-STOP from the PC ([0-9.]+) ms after the last command", err)]
     return {"returncode": proc.returncode, "counters": counters, "max_abs_applied": applied,
-            "watchdog_trips_ms": trips}
+            "watchdog_trips_ms": trips, "safe_stops_ms": stops}
 
 
 def latency(samples_ms: list) -> dict:
@@ -235,7 +236,7 @@ def flood_at_controller(trials: int) -> dict:
     and falls silent: the controller's watchdog latency (its log), links lost meanwhile."""
     emu, port = start_emulator(log_level="WARNING")
     flooder, _ = _process(_FLOODER, str(port), ready="flooding")
-    lost = 0
+    lost, unreachable, pc_stops = 0, 0, []
     try:
         time.sleep(0.2)
         link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True))
@@ -244,8 +245,11 @@ def flood_at_controller(trials: int) -> dict:
                 try:
                     link.start()
                     _silent_episode(link, 30)
+                except ControllerUnreachable:
+                    unreachable += 1
                 except LinkLost:
                     lost += 1
+                    pc_stops.append((link.lost_at_ns - link.last_good_ns) / 1e6)
                     time.sleep(0.1)
     finally:
         flooder.kill()
@@ -253,6 +257,8 @@ def flood_at_controller(trials: int) -> dict:
         e = stop_emulator(emu)
     junk = sum(v for k, v in e["counters"].items() if k.startswith("malformed_") or k == "foreign")
     return {**latency(e["watchdog_trips_ms"]), "trials": trials, "pc_links_lost_during_flood": lost,
+            "start_link_unanswered": unreachable, "pc_stop": latency(pc_stops),
+            "controller_safe_stop": latency(e["safe_stops_ms"]),
             "junk_dropped_by_controller": junk, "received": e["counters"].get("received", 0)}
 
 
@@ -573,10 +579,12 @@ def main() -> None:
               f"{_latency_text(r)}; {r['junk_read_by_pc']} junk datagrams read by the PC", flush=True)
     if "flood-controller" in only:
         results["flood_controller"] = r = flood_at_controller(args.floods)
-        print(f"flood at the controller (junk from another local process, {r['trials']} trials): "
-              f"{_latency_text(r)} (watchdog hold); {r['junk_dropped_by_controller']} junk datagrams "
-              "dropped, "
-              f"{r['pc_links_lost_during_flood']} PC links lost during the flood", flush=True)
+        print(f"flood at the controller (junk from another local process, {r['trials']} trials): watchdog "
+              f"hold: {_latency_text(r)}; {r['junk_dropped_by_controller']} junk datagrams dropped; "
+              f"{r['pc_links_lost_during_flood']} PC links lost during the flood (PC safe-stop: "
+              f"{_latency_text(r['pc_stop'])}; the PC's safe-stop at the controller: "
+              f"{_latency_text(r['controller_safe_stop'])}); {r['start_link_unanswered']} START_LINKs "
+              "unanswered", flush=True)
     if "hijack" in only:
         results["hijack"] = r = hijack(args.hijacks, args.seed)
         print(f"hijack (START_LINK + RUN -100 N from a second sender): {r['refused']}/{r['attempts']} "

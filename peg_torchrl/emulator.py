@@ -70,6 +70,8 @@ from peg_torchrl.robot.serving import Serving
 
 log = logging.getLogger("peg_torchrl.hardware.emulator")
 
+#: The serving loop wakes this long before the watchdog time and polls up to it.
+WAKE_EARLY_S = 0.001
 _RUNNABLE = (ControllerState.READY, ControllerState.RUNNING)
 _LATCHED = (ControllerState.WATCHDOG_HOLD, ControllerState.SAFE_STOPPED, ControllerState.FAULT)
 
@@ -193,7 +195,10 @@ class RobotEmulator(Serving):
                 timeout = 0.05
                 last = self.events.last_command_ns
                 if self.state == ControllerState.RUNNING and last is not None:
-                    timeout = min(timeout, max(0.0, (last + self.watchdog_ns - time.monotonic_ns()) / 1e9))
+                    # wake a millisecond early and poll up to the watchdog time: a sleeping
+                    # process wakes late (most of all on a virtual machine)
+                    left = (last + self.watchdog_ns - time.monotonic_ns()) / 1e9 - WAKE_EARLY_S
+                    timeout = min(timeout, max(0.0, left))
                 try:
                     readable, _, _ = select.select([self.sock], [], [], timeout)
                 except (OSError, ValueError):
@@ -336,8 +341,11 @@ class RobotEmulator(Serving):
         elif cmd.mode == Mode.SAFE_STOP:
             self.physics.set_wrench_command(ZERO6)
             if self.state != ControllerState.SAFE_STOPPED:
-                self.events.safe_stops_ns.append(time.monotonic_ns())
-                log.warning("emulator: SAFE-STOP from the PC: holding, wrench zeroed")
+                now = time.monotonic_ns()
+                self.events.safe_stops_ns.append(now)
+                last = self.events.last_command_ns
+                since = "" if last is None else f" {(now - last) / 1e6:.1f} ms after the last command"
+                log.warning("emulator: SAFE-STOP from the PC%s: holding, wrench zeroed", since)
             self.state = ControllerState.SAFE_STOPPED
         elif cmd.mode == Mode.STOP_LINK:
             self.physics.set_wrench_command(ZERO6)
@@ -428,9 +436,9 @@ class EmulatorAppConfig(EmulatorConfig):
 
     ``host``, ``port`` (0: any free port), ``peer_host``, ``watchdog_periods``,
     ``robot_max_force_n``, ``robot_max_torque_nm``, ``session_timeout_s``, ``workspace_*``,
-    ``auth_key_file``, ``reply_delay_s`` as :class:`EmulatorConfig`; ``clearance_um`` and ``task.*`` the simulated task (as
-    ``env.clearance_um`` / ``env.task.*`` of ``env=sim``); ``duration_s``: stop after
-    this long (``null``: until SIGINT/SIGTERM); ``log_level``.
+    ``auth_key_file``, ``reply_delay_s`` as :class:`EmulatorConfig`; ``clearance_um`` and
+    ``task.*`` the simulated task (as ``env.clearance_um`` / ``env.task.*`` of ``env=sim``);
+    ``duration_s``: stop after this long (``null``: until SIGINT/SIGTERM); ``log_level``.
     """
 
     clearance_um: Optional[float] = None

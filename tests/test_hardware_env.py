@@ -531,7 +531,8 @@ def test_the_emulator_answers_reply_delay_s_after_each_command():
 
     with pytest.raises(ValueError, match=r"reply_delay_s=-0.001 is invalid: expected >= 0 s"):
         EmulatorConfig(reply_delay_s=-0.001)
-    with RobotEmulator(task_config(), EmulatorConfig(port=0, watchdog_periods=100, reply_delay_s=0.006)) as emu:
+    config = EmulatorConfig(port=0, watchdog_periods=100, reply_delay_s=0.006)
+    with RobotEmulator(task_config(), config) as emu:
         with ControllerLink("127.0.0.1", emu.address[1], 0.01, LinkConfig(**LOOSE)) as link:
             link.start()
             link.exchange(Mode.RESET, start_pose=(0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
