@@ -101,9 +101,10 @@ def stop_emulator(proc: subprocess.Popen) -> dict:
     counters = ast.literal_eval(line.split("counters ", 1)[1].split("; max")[0])
     applied = ast.literal_eval(line.split("max |applied wrench| ", 1)[1].split(" (N")[0])
     trips = [float(m) for m in re.findall(r"watchdog: no command for ([0-9.]+) ms", err)]
-    stops = [float(m) for m in re.findall(r"SAFE-STOP from the PC ([0-9.]+) ms after the last command", err)]
+    stops = [float(m) for m in re.findall(r"SAFE-STOP from the PC \(state RUNNING\) ([0-9.]+) ms after", err)]
+    stops_holding = len(re.findall(r"SAFE-STOP from the PC \(state (?!RUNNING)", err))
     return {"returncode": proc.returncode, "counters": counters, "max_abs_applied": applied,
-            "watchdog_trips_ms": trips, "safe_stops_ms": stops}
+            "watchdog_trips_ms": trips, "safe_stops_ms": stops, "safe_stops_while_holding": stops_holding}
 
 
 def latency(samples_ms: list) -> dict:
@@ -259,6 +260,7 @@ def flood_at_controller(trials: int) -> dict:
     return {**latency(e["watchdog_trips_ms"]), "trials": trials, "pc_links_lost_during_flood": lost,
             "start_link_unanswered": unreachable, "pc_stop": latency(pc_stops),
             "controller_safe_stop": latency(e["safe_stops_ms"]),
+            "safe_stops_while_holding": e["safe_stops_while_holding"],
             "junk_dropped_by_controller": junk, "received": e["counters"].get("received", 0)}
 
 
@@ -563,13 +565,22 @@ def main() -> None:
                     help="link.reply_spin_s of the round-trip measurement (0: sleep in select)")
     ap.add_argument("--idle-samples", type=int, default=10, help="round trips per idle gap")
     ap.add_argument("--stall-probe", type=float, default=20.0, help="seconds of 1 ms sleeps (stall probe)")
+    ap.add_argument("--rt-priority", type=int, default=None,
+                    help="run this process (the PC's link) under SCHED_FIFO at this priority (1-99; needs "
+                         "CAP_SYS_NICE)")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args()
     only = set(args.only)
+    if args.rt_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+        except (OSError, ValueError) as e:
+            ap.error(f"--rt-priority {args.rt_priority}: cannot set SCHED_FIFO ({e})")
+        print(f"this process runs under SCHED_FIFO, priority {args.rt_priority}", flush=True)
     torch.set_num_threads(1)
     # every clamp and stop is counted in the figures below; keep the console to the figures
     logging.getLogger("peg_torchrl.hardware").setLevel(logging.CRITICAL)
-    results = {"load_average": os.getloadavg(), "cpus": os.cpu_count()}
+    results = {"load_average": os.getloadavg(), "cpus": os.cpu_count(), "rt_priority": args.rt_priority}
     steal0, t0 = cpu_steal_s(), time.monotonic()
     if only & {"rtt", "idle", "loss", "cut", "fuzz"}:
         shared(args, only, results)
@@ -582,9 +593,9 @@ def main() -> None:
         print(f"flood at the controller (junk from another local process, {r['trials']} trials): watchdog "
               f"hold: {_latency_text(r)}; {r['junk_dropped_by_controller']} junk datagrams dropped; "
               f"{r['pc_links_lost_during_flood']} PC links lost during the flood (PC safe-stop: "
-              f"{_latency_text(r['pc_stop'])}; the PC's safe-stop at the controller: "
-              f"{_latency_text(r['controller_safe_stop'])}); {r['start_link_unanswered']} START_LINKs "
-              "unanswered", flush=True)
+              f"{_latency_text(r['pc_stop'])}; the PC's safe-stop at the running controller: "
+              f"{_latency_text(r['controller_safe_stop'])}, {r['safe_stops_while_holding']} more while it "
+              f"held still); {r['start_link_unanswered']} START_LINKs unanswered", flush=True)
     if "hijack" in only:
         results["hijack"] = r = hijack(args.hijacks, args.seed)
         print(f"hijack (START_LINK + RUN -100 N from a second sender): {r['refused']}/{r['attempts']} "

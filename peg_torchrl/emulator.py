@@ -345,7 +345,8 @@ class RobotEmulator(Serving):
                 self.events.safe_stops_ns.append(now)
                 last = self.events.last_command_ns
                 since = "" if last is None else f" {(now - last) / 1e6:.1f} ms after the last command"
-                log.warning("emulator: SAFE-STOP from the PC%s: holding, wrench zeroed", since)
+                log.warning("emulator: SAFE-STOP from the PC (state %s)%s: holding, wrench zeroed",
+                            self.state.name, since)
             self.state = ControllerState.SAFE_STOPPED
         elif cmd.mode == Mode.STOP_LINK:
             self.physics.set_wrench_command(ZERO6)
