@@ -32,9 +32,12 @@ from __future__ import annotations
 
 import logging
 import math
+import platform
 import secrets
 import select
 import socket
+import struct
+import sys
 import threading
 import time
 from collections import Counter
@@ -69,6 +72,23 @@ from peg_torchrl.robot.protocol import (
 from peg_torchrl.robot.serving import Serving
 
 log = logging.getLogger("peg_torchrl.hardware.emulator")
+
+_STAMP_SPACE = socket.CMSG_SPACE(16)  # struct timespec
+#: Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS; the Python socket module does not name it): 35
+#: in asm-generic/socket.h, which x86, arm and riscv use (mips, parisc, sparc differ).
+_SO_TIMESTAMPNS = 35 if sys.platform == "linux" and platform.machine() in (
+    "x86_64", "aarch64", "armv7l", "i686", "riscv64") else None
+
+
+def _arrival_ns(ancillary, fallback_ns: int) -> int:
+    """The monotonic time (ns) a datagram reached the socket, from its SCM_TIMESTAMPNS
+    (wall clock) ancillary data; ``fallback_ns`` when there is none."""
+    for level, kind, data in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= 16:
+            sec, nsec = struct.unpack("qq", data[:16])
+            return min(fallback_ns, sec * 1_000_000_000 + nsec - (time.time_ns() - time.monotonic_ns()))
+    return fallback_ns
+
 
 #: The serving loop wakes this long before the watchdog time and polls up to it.
 WAKE_EARLY_S = 0.001
@@ -170,6 +190,9 @@ class RobotEmulator(Serving):
         self.session = 0  #: picked at every accepted START_LINK, sent in every reply
         self._arrived_ns = 0  #: when the datagram being handled arrived (monotonic ns)
         self._delay_ns = int(self.config.reply_delay_s * 1e9)
+        #: with a reply delay, count it from the kernel's receive time (Linux SO_TIMESTAMPNS):
+        #: a command read late (the loop busy with the previous one) is still answered on time
+        self._kernel_stamps = False
         self._stop = threading.Event()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -179,6 +202,9 @@ class RobotEmulator(Serving):
             raise OSError(f"peg-robot-emulator cannot listen on {self.config.host}:{self.config.port} "
                           f"({e})") from None
         self.sock.setblocking(False)
+        if self._delay_ns and _SO_TIMESTAMPNS is not None:
+            self.sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+            self._kernel_stamps = True
         with self.physics.reset_context():  # a defined pose before the first RESET
             self.task.start_episode(self.physics, [0.0, 0.0, self.task_config.start.height_mm, 0, 0, 0])
 
@@ -234,7 +260,10 @@ class RobotEmulator(Serving):
         checked between them: a flood of junk never delays a watchdog hold."""
         for _ in range(RECEIVE_BUDGET):
             try:
-                data, addr = self.sock.recvfrom(4096)
+                if self._kernel_stamps:
+                    data, ancillary, _, addr = self.sock.recvmsg(4096, _STAMP_SPACE)
+                else:
+                    data, addr = self.sock.recvfrom(4096)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError as e:
@@ -243,6 +272,8 @@ class RobotEmulator(Serving):
                 continue
             self.counts["received"] += 1
             self._arrived_ns = time.monotonic_ns()
+            if self._kernel_stamps:
+                self._arrived_ns = _arrival_ns(ancillary, self._arrived_ns)
             self._handle(data, addr)
             self._check_watchdog()
 

@@ -539,3 +539,26 @@ def test_the_emulator_answers_reply_delay_s_after_each_command():
             for _ in range(5):
                 link.exchange(Mode.RUN, (0.0, 0.0, -5.0, 0.0, 0.0, 0.0))
             assert min(link.stats.rtt_ns) >= 6_000_000  # never before the delay
+
+
+def test_a_reply_delay_counts_from_when_the_command_reached_the_socket():
+    """A command read late (the emulator busy with the previous one) is not answered later
+    still: the delay starts at the kernel's receive time (SO_TIMESTAMPNS on Linux)."""
+    from peg_torchrl.emulator import _SO_TIMESTAMPNS
+
+    if _SO_TIMESTAMPNS is None:
+        pytest.skip("no SO_TIMESTAMPNS on this platform")
+    emu = RobotEmulator(task_config(), EmulatorConfig(port=0, reply_delay_s=0.02))  # driven by hand
+    pc = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    pc.bind(("127.0.0.1", 0))
+    try:
+        sent = time.monotonic_ns()
+        pc.sendto(encode_command(Command(seq=1, mode=Mode.START_LINK)), emu.address)
+        time.sleep(0.05)  # the command waits in the socket for 50 ms
+        read = time.monotonic_ns()
+        emu._drain()
+        assert emu._kernel_stamps and sent <= emu._arrived_ns < read - 40_000_000
+        assert emu.counts["replies"] == 1
+    finally:
+        pc.close()
+        emu.sock.close()
