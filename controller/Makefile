@@ -1,0 +1,41 @@
+# The YRC1000 controller's portable core, its unit tests and its fuzz harness (Linux, gcc or
+# clang). `make test` builds everything with -Werror under AddressSanitizer and
+# UndefinedBehaviorSanitizer and runs the unit tests and 200 000 fuzz inputs.
+CC ?= cc
+BUILD ?= build
+WARN = -std=c99 -pedantic -Wall -Wextra -Werror -Wshadow -Wstrict-prototypes -Wmissing-prototypes \
+       -Wpointer-arith -Wcast-qual -Wwrite-strings -Wvla
+SAN = -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+CFLAGS ?= -O1 -g
+ALL_CFLAGS = $(WARN) $(CFLAGS) -Iinclude
+CORE = src/crc32.c src/sha256.c src/protocol.c src/core.c
+HEADERS = $(wildcard include/peg/*.h) tests/check.h
+FUZZ_INPUTS ?= 200000
+
+.PHONY: all test fuzz-long clean
+all: $(BUILD)/unit $(BUILD)/fuzz $(BUILD)/libpegcore.a
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+$(BUILD)/unit: $(CORE) tests/unit.c $(HEADERS) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) $(SAN) -o $@ $(CORE) tests/unit.c -lm
+
+$(BUILD)/fuzz: $(CORE) tests/fuzz_parser.c $(HEADERS) | $(BUILD)
+	$(CC) $(ALL_CFLAGS) $(SAN) -o $@ $(CORE) tests/fuzz_parser.c -lm
+
+# the core without sanitizers, for the platform layers
+$(BUILD)/libpegcore.a: $(CORE) $(HEADERS) | $(BUILD)
+	rm -f $@
+	for f in $(CORE); do $(CC) $(ALL_CFLAGS) -O2 -c $$f -o $(BUILD)/$$(basename $$f .c).o || exit 1; done
+	ar rcs $@ $(patsubst src/%.c,$(BUILD)/%.o,$(CORE))
+
+test: $(BUILD)/unit $(BUILD)/fuzz
+	$(BUILD)/unit tests/golden_packets.txt
+	$(BUILD)/fuzz $(FUZZ_INPUTS) 1
+
+fuzz-long: $(BUILD)/fuzz
+	$(BUILD)/fuzz 10000000 7
+
+clean:
+	rm -rf $(BUILD)
