@@ -12,7 +12,13 @@ CORE = src/crc32.c src/sha256.c src/protocol.c src/core.c
 HEADERS = $(wildcard include/peg/*.h) tests/check.h
 FUZZ_INPUTS ?= 200000
 
-.PHONY: all test fuzz-long clean
+# The controller on Linux with the MuJoCo model as its robot (peg-robot-emulator backend=c):
+#   make sim MUJOCO_DIR=$(python -c "import mujoco, os; print(os.path.dirname(mujoco.__file__))")
+MUJOCO_DIR ?=
+MUJOCO_LIB ?= $(firstword $(wildcard $(MUJOCO_DIR)/libmujoco.so.*))
+SIM_WATCHDOG_MAX ?= 100
+
+.PHONY: all test sim fuzz-long clean
 all: $(BUILD)/unit $(BUILD)/fuzz $(BUILD)/libpegcore.a
 
 $(BUILD):
@@ -29,6 +35,13 @@ $(BUILD)/libpegcore.a: $(CORE) $(HEADERS) | $(BUILD)
 	rm -f $@
 	for f in $(CORE); do $(CC) $(ALL_CFLAGS) -O2 -c $$f -o $(BUILD)/$$(basename $$f .c).o || exit 1; done
 	ar rcs $@ $(patsubst src/%.c,$(BUILD)/%.o,$(CORE))
+
+sim: $(BUILD)/peg-controller-sim
+
+$(BUILD)/peg-controller-sim: $(CORE) linux/sim_controller.c $(HEADERS) | $(BUILD)
+	@test -n "$(MUJOCO_LIB)" || { echo "set MUJOCO_DIR to the mujoco package (libmujoco.so.*, include/)"; exit 2; }
+	$(CC) $(WARN) $(CFLAGS) -O2 -Iinclude -isystem $(MUJOCO_DIR)/include -DPEG_MAX_WATCHDOG_PERIODS=$(SIM_WATCHDOG_MAX)u \
+	    -o $@ $(CORE) linux/sim_controller.c $(MUJOCO_LIB) -Wl,-rpath,$(MUJOCO_DIR) -lm
 
 test: $(BUILD)/unit $(BUILD)/fuzz
 	$(BUILD)/unit tests/golden_packets.txt

@@ -471,8 +471,12 @@ class EmulatorAppConfig(EmulatorConfig):
     ``auth_key_file``, ``reply_delay_s`` as :class:`EmulatorConfig`; ``clearance_um`` and
     ``task.*`` the simulated task (as ``env.clearance_um`` / ``env.task.*`` of ``env=sim``);
     ``duration_s``: stop after this long (``null``: until SIGINT/SIGTERM); ``log_level``.
+    ``backend``: ``python`` (this module) or ``c``, the compiled controller of
+    ``controller/`` with the same task model as its robot
+    (:mod:`peg_torchrl.compiled_controller`; built on first use, needs gcc and make).
     """
 
+    backend: str = bounded("python", choices=("python", "c"))
     clearance_um: Optional[float] = None
     task: SimTaskConfig = field(default_factory=SimTaskConfig)
     duration_s: Optional[float] = None
@@ -484,6 +488,7 @@ USAGE = """usage: peg-robot-emulator [key=value ...]
 Runs the simulated peg-in-hole task behind the YRC1000 UDP protocol (docs/protocol.md).
   peg-robot-emulator port=10040
   peg-robot-emulator port=10040 clearance_um=50 task.episode.time_limit_s=5
+  peg-robot-emulator port=10040 backend=c      # the compiled C controller (controller/)
 then, in another shell:
   peg-eval env=hardware env.host=127.0.0.1 env.port=10040
 
@@ -492,7 +497,8 @@ SIGUSR1 presses / releases the emulated emergency stop; SIGINT/SIGTERM stop the 
 keys: host, port (0: a free port), peer_host (null: any sender), watchdog_periods,
 robot_max_force_n, robot_max_torque_nm, session_timeout_s, workspace_xy_mm, workspace_z_min_mm,
 workspace_z_max_mm, auth_key_file (a file with the pre-shared key), reply_delay_s (answer this
-long after each command arrived), clearance_um, task.<group>.<field>
+long after each command arrived), backend (python, or c: the compiled controller of
+controller/), clearance_um, task.<group>.<field>
 (as env.task.* of env=sim), duration_s, log_level.
 """
 
@@ -532,6 +538,14 @@ def main(argv: Optional[list[str]] = None) -> int:
         print(f"peg-robot-emulator: {e}", file=sys.stderr)
         return 2
     logging.basicConfig(level=app.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if app.backend == "c":
+        from peg_torchrl.compiled_controller import ControllerBuildError, serve
+
+        try:
+            return serve(task, emu_cfg, app.duration_s)
+        except (ControllerBuildError, ValueError) as e:
+            print(f"peg-robot-emulator: {e}", file=sys.stderr)
+            return 1
     try:
         emulator = RobotEmulator(task, emu_cfg)
     except (OSError, ValueError) as e:

@@ -8,7 +8,15 @@ from pathlib import Path
 
 import pytest
 
-from peg_torchrl.robot.protocol import Command, ControllerState, Mode, State, Status, encode_command, encode_state
+from peg_torchrl.robot.protocol import (
+    Command,
+    ControllerState,
+    Mode,
+    State,
+    Status,
+    encode_command,
+    encode_state,
+)
 
 CONTROLLER = Path(__file__).resolve().parents[1] / "controller"
 GOLDEN = CONTROLLER / "tests" / "golden_packets.txt"
@@ -38,7 +46,7 @@ def test_the_golden_packets_the_c_tests_read_are_the_python_encodings():
 @pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
                     reason="no C toolchain (.ci/run installs gcc and make)")
 def test_the_c_core_builds_with_werror_and_passes_its_tests_under_sanitizers(tmp_path):
-    result = subprocess.run(["make", "-C", str(CONTROLLER), f"BUILD={tmp_path}", "test", "FUZZ_INPUTS=100000"],
-                            capture_output=True, text=True, timeout=600)
+    result = subprocess.run(["make", "-C", str(CONTROLLER), f"BUILD={tmp_path}", "test",
+                             "FUZZ_INPUTS=100000"], capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert "0 failed" in result.stdout and "100000 inputs, no failure" in result.stdout

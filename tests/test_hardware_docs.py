@@ -31,7 +31,21 @@ CONFIGS = {"peg-eval": "eval", "peg-collect": "collect", "peg-train": "config"}
 
 
 def blocks(text, lang):
-    return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
+    """The fenced code blocks of ``text`` whose info string is ``lang`` ("" for plain ones),
+    fence by fence (a regex over the whole text would pair one block's closing fence with
+    the next one's opening)."""
+    out, current, current_lang = [], None, None
+    for line in text.splitlines(keepends=True):
+        if line.startswith("```"):
+            if current is None:
+                current, current_lang = [], line[3:].strip()
+            else:
+                if current_lang == lang:
+                    out.append("".join(current))
+                current = None
+        elif current is not None:
+            current.append(line)
+    return out
 
 
 def command_lines(text):
@@ -92,10 +106,13 @@ def test_protocol_golden_packets_are_the_encoders_bytes():
                   applied_wrench=run.wrench, period_us=10000, time_ns=20_000_000, t_send_ns=5,
                   t_echo_ns=123456789, penetration_um=1.5)
     hexes = [h for h in _hex_blocks() if re.fullmatch("[0-9a-f]+", h)]
-    assert len(hexes) == 2
-    assert encode_command(run).hex() in hexes and encode_state(state).hex() in hexes
-    for h in hexes:
+    packets = [h for h in hexes if len(h) >= 2 * 28]
+    assert len(packets) == 2
+    assert encode_command(run).hex() in packets and encode_state(state).hex() in packets
+    for h in packets:
         decode(bytes.fromhex(h))
+    # the authenticated RUN: its tag and CRC (bytes 128..147), key 00 01 .. 1f, session 0x01020304
+    assert encode_command(run, bytes(range(32)), 0x01020304)[128:].hex() in hexes
 
 
 @pytest.mark.parametrize("size", ["132", "212"])

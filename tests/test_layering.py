@@ -24,7 +24,7 @@ PACKAGE = "peg_torchrl"
 LAYERS: list[tuple[str, ...]] = [
     # the robot link, and stdlib-only helpers every layer uses (config bounds, schemas)
     ("robot", "bounds", "schema", "cores", "headless", "progress"),
-    ("envs", "emulator"),       # envs/hardware counts as envs
+    ("envs", "emulator", "compiled_controller"),  # envs/hardware counts as envs
     ("config_checks",),         # a composed config's checks before torch is imported
     ("modules",),
     ("objectives",),
@@ -37,7 +37,8 @@ LAYERS: list[tuple[str, ...]] = [
 ]
 LAYER = {name: i for i, names in enumerate(LAYERS) for name in names}
 #: importer -> subpackages it must not import even though they are lower.
-FORBIDDEN = {"modules": {"envs", "emulator"}, "objectives": {"envs", "emulator"}}
+FORBIDDEN = {"modules": {"envs", "emulator", "compiled_controller"},
+             "objectives": {"envs", "emulator", "compiled_controller"}}
 
 
 def _unit(path: Path, root: Path) -> str:

@@ -1,0 +1,147 @@
+"""``peg-robot-emulator backend=c``: the C controller of ``controller/`` (its portable core
+behind a UDP socket, the task's MuJoCo model as its robot through libmujoco), built on
+first use and run in place of the Python emulator.
+
+- :func:`build` compiles ``controller/linux/sim_controller.c`` with the core against the
+  ``mujoco`` wheel's ``libmujoco`` and headers (``make sim``), once per source version, in
+  a cache directory (``$PEG_TORCHRL_CACHE`` or ``~/.cache/peg-torchrl``).
+- :func:`write_model` writes the task's compiled model as a MuJoCo binary (``.mjb``): the
+  compiled controller steps exactly the model the Python emulator steps.
+- :func:`command` turns an :class:`~peg_torchrl.emulator.EmulatorConfig` and a task into
+  the controller's command line; :func:`serve` runs it until SIGINT/SIGTERM (forwarded,
+  with SIGUSR1 for the emergency stop).
+
+Needs a C compiler and ``make`` (the sources come with a clone of the project).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Optional
+
+CONTROLLER_DIR = Path(__file__).resolve().parents[1] / "controller"
+BINARY = "peg-controller-sim"
+
+
+class ControllerBuildError(RuntimeError):
+    """The compiled controller cannot be built here."""
+
+
+def _sources() -> list[Path]:
+    if not (CONTROLLER_DIR / "Makefile").is_file():
+        raise ControllerBuildError(
+            f"the C controller's sources are not in this installation ({CONTROLLER_DIR} is missing): "
+            "backend=c needs the project installed from a clone (pip install -e .)")
+    return sorted([CONTROLLER_DIR / "Makefile", *CONTROLLER_DIR.glob("src/*.c"),
+                   *CONTROLLER_DIR.glob("include/peg/*.h"), *CONTROLLER_DIR.glob("linux/*.c")])
+
+
+def _mujoco_dir() -> Path:
+    import mujoco
+
+    return Path(mujoco.__file__).resolve().parent
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("PEG_TORCHRL_CACHE") or Path.home() / ".cache" / "peg-torchrl")
+
+
+def build() -> Path:
+    """The compiled controller, built now if this version of its sources was not yet."""
+    sources = _sources()
+    mujoco_dir = _mujoco_dir()
+    digest = hashlib.sha256(str(mujoco_dir).encode())
+    for path in sources:
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    out = cache_dir() / "controller" / digest.hexdigest()[:16]
+    binary = out / BINARY
+    if binary.is_file():
+        return binary
+    for tool in ("make", "cc"):
+        if shutil.which(tool) is None:
+            raise ControllerBuildError(f"backend=c needs `{tool}` to build the C controller "
+                                       "(apt install gcc make)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix="build-", dir=out.parent))
+    try:
+        result = subprocess.run(["make", "-C", str(CONTROLLER_DIR), f"BUILD={work}",
+                                 f"MUJOCO_DIR={mujoco_dir}", "sim"], capture_output=True, text=True)
+        if result.returncode != 0:
+            raise ControllerBuildError(f"building the C controller failed:\n{result.stdout[-2000:]}"
+                                       f"{result.stderr[-4000:]}")
+        try:
+            os.replace(work, out)  # atomic: a concurrent build's result is as good
+        except OSError:
+            pass
+    finally:
+        if work.exists():
+            shutil.rmtree(work, ignore_errors=True)
+    if not binary.is_file():
+        raise ControllerBuildError(f"the build did not produce {binary}")
+    return binary
+
+
+def write_model(task, path: Path) -> Path:
+    """The compiled MuJoCo model of ``task`` (a :class:`~peg_torchrl.envs.config.SimTaskConfig`)
+    as a binary ``.mjb`` at ``path``."""
+    import mujoco
+
+    from peg_torchrl.envs.task import make_physics
+
+    physics = make_physics(task)
+    mujoco.mj_saveModel(physics.model.ptr, str(path), None)
+    return path
+
+
+def command(binary: Path, model: Path, task, config, duration_s: Optional[float] = None) -> list[str]:
+    """The controller's command line for ``task`` and :class:`~peg_torchrl.emulator.EmulatorConfig`
+    ``config``."""
+    if config.reply_delay_s:
+        raise ValueError(f"reply_delay_s={config.reply_delay_s!r} is invalid with backend=c: expected 0 (the "
+                         "compiled controller answers at once)")
+    args = [str(binary), "--model", str(model), "--host", config.host, "--port", str(config.port),
+            "--peer", config.peer_host if config.peer_host is not None else "any",
+            "--substeps", str(task.n_substeps),
+            "--period-us", str(int(round(task.episode.control_timestep_s * 1e6))),
+            "--watchdog-periods", str(config.watchdog_periods),
+            "--session-timeout-ms", str(max(1, int(round(config.session_timeout_s * 1e3)))),
+            "--max-force-n", repr(float(config.robot_max_force_n)),
+            "--max-torque-nm", repr(float(config.robot_max_torque_nm)),
+            "--workspace-xy-mm", repr(float(config.workspace_xy_mm)),
+            "--workspace-z-min-mm", repr(float(config.workspace_z_min_mm)),
+            "--workspace-z-max-mm", repr(float(config.workspace_z_max_mm)),
+            "--max-penetration-um", repr(float(task.episode.max_penetration_um)),
+            "--height-mm", repr(float(task.start.height_mm))]
+    if config.auth_key_file is not None:
+        from peg_torchrl.robot.auth import load_key
+
+        load_key(config.auth_key_file)  # the same checks as the Python end (private, hex, 16-64 bytes)
+        args += ["--key-file", config.auth_key_file]
+    if duration_s is not None:
+        args += ["--duration-s", repr(float(duration_s))]
+    return args
+
+
+def serve(task, config, duration_s: Optional[float] = None) -> int:
+    """Run the compiled controller for ``task`` until SIGINT/SIGTERM (or ``duration_s``);
+    its output is this process's. Returns its exit status."""
+    binary = build()
+    with tempfile.TemporaryDirectory(prefix="peg-controller-") as tmp:
+        model = write_model(task, Path(tmp) / "task.mjb")
+        proc = subprocess.Popen(command(binary, model, task, config, duration_s), stdout=sys.stdout,
+                                stderr=sys.stderr)
+
+        def forward(signum, frame):
+            if proc.poll() is None:
+                proc.send_signal(signum)
+
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
+            signal.signal(sig, forward)
+        return proc.wait()
