@@ -50,3 +50,159 @@ def test_the_c_core_builds_with_werror_and_passes_its_tests_under_sanitizers(tmp
                              "FUZZ_INPUTS=100000"], capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert "0 failed" in result.stdout and "100000 inputs, no failure" in result.stdout
+
+
+# --- the compiled controller as the robot of env=hardware (peg-robot-emulator backend=c) ---------
+
+needs_toolchain = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
+                                     reason="no C toolchain (.ci/run installs gcc and make)")
+EMULATOR_TASK = ("clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5")
+LOOSE = dict(realtime=False, watchdog_periods=100, reply_timeout_s=0.5)
+
+
+def task_config():
+    from peg_torchrl.envs.config import TaskConfig
+
+    return TaskConfig.from_overrides(clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5)
+
+
+def episode(port, link=None, seed=0):
+    from peg_torchrl.envs import ScriptedExpert
+    from peg_torchrl.envs.hardware import make_hardware_env
+
+    env = make_hardware_env(seed, host="127.0.0.1", port=port, task=task_config(),
+                            link={**LOOSE, **(link or {})})
+    try:
+        return env.rollout(300, ScriptedExpert(seed=seed).as_module(), break_when_any_done=True)
+    finally:
+        env.close()
+
+
+@needs_toolchain
+def test_the_compiled_controller_gives_the_python_emulators_trajectory():
+    """The same seed through env=hardware against both: the same poses and wrenches, bit
+    for bit (the same model, placed and stepped the same way), within the spec's
+    quantisation a fortiori."""
+    from realtime_peers import counters, emulator_process
+
+    runs = {}
+    for backend in ("python", "c"):
+        with emulator_process(*EMULATOR_TASK, "watchdog_periods=100", f"backend={backend}") as peer:
+            runs[backend] = episode(peer.port)
+        assert counters(peer.stdout)["run"] == runs[backend].shape[0]
+    py, c = runs["python"], runs["c"]
+    assert py.shape == c.shape and bool(c["next", "terminated"][-1])
+    for key in ("pose", "wrench", "commanded_wrench"):
+        assert (py["next", key] == c["next", key]).all(), key
+
+
+@needs_toolchain
+def test_a_cut_link_makes_the_compiled_controller_hold_within_its_watchdog_time():
+    from realtime_peers import counters, emulator_process, proxy_process, watchdog_trips_ms
+
+    from peg_torchrl.envs import ScriptedExpert
+    from peg_torchrl.envs.hardware import make_hardware_env
+    from peg_torchrl.robot import LinkLost
+
+    with emulator_process(*EMULATOR_TASK, "backend=c") as emu, proxy_process(emu.port) as proxy:
+        env = make_hardware_env(0, host="127.0.0.1", port=proxy.port, task=task_config(),
+                                link={"realtime": True})
+        try:
+            policy = ScriptedExpert(seed=0).as_module()
+            td = env.reset()
+            for _ in range(5):
+                td = env.step(policy(td))["next"]
+            proxy.command("cut")
+            with pytest.raises(LinkLost):
+                for _ in range(50):
+                    td = env.step(policy(td))["next"]
+            import time
+
+            time.sleep(0.1)  # the controller's watchdog trips meanwhile
+        finally:
+            env.close()
+    trips = watchdog_trips_ms(emu.stderr)
+    assert len(trips) == 1 and 30.0 <= trips[0] <= 60.0, emu.stderr  # never early; 3 periods + slack
+    assert counters(emu.stdout)["watchdog_trips"] == 1
+
+
+@needs_toolchain
+def test_the_compiled_controller_clamps_a_pc_without_its_safety_filter_and_ignores_a_second_sender():
+    """A PC that commands 10x the controller's limit straight through the link (no safety
+    filter): each RUN moves the reference at most 50 N per period and never past the limit,
+    with LIMIT_HIT; a second sender's START_LINK is REFUSED and its RUN dropped."""
+    import socket
+
+    from realtime_peers import counters, emulator_process
+
+    from peg_torchrl.robot import ControllerLink, LinkConfig
+    from peg_torchrl.robot.protocol import Command, ControllerState, Mode, Status, decode, encode_command
+
+    with emulator_process(*EMULATOR_TASK, "watchdog_periods=100", "robot_max_force_n=40", "backend=c") as emu:
+        with ControllerLink("127.0.0.1", emu.port, 0.01, LinkConfig(**LOOSE)) as link:
+            link.start()
+            link.exchange(Mode.RESET, start_pose=(0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+            applied = []
+            for _ in range(3):
+                st = link.exchange(Mode.RUN, (0.0, 0.0, -400.0, 0.0, 0.0, 0.0))
+                applied.append(st.applied_wrench[2])
+                assert st.status & Status.LIMIT_HIT
+            assert applied == [-40.0, -40.0, -40.0]  # 50 N per period allowed, 40 N the limit
+            other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            other.bind(("127.0.0.1", 0))
+            other.settimeout(2.0)
+            try:
+                other.sendto(encode_command(Command(seq=1, mode=Mode.START_LINK)), ("127.0.0.1", emu.port))
+                assert decode(other.recv(4096)).status & Status.REFUSED
+                other.sendto(encode_command(Command(seq=2, mode=Mode.RUN, wrench=(0, 0, 40.0, 0, 0, 0))),
+                             ("127.0.0.1", emu.port))
+            finally:
+                other.close()
+            st = link.exchange(Mode.RUN, (0.0, 0.0, -10.0, 0.0, 0.0, 0.0))
+            assert st.state == ControllerState.RUNNING and st.applied_wrench[2] == -10.0
+    c = counters(emu.stdout)
+    assert c["start_link_refused"] == 1 and c["foreign"] >= 1 and c["limit_hit"] == 3
+
+
+@needs_toolchain
+def test_an_authenticated_episode_against_the_compiled_controller(tmp_path):
+    import os
+
+    from realtime_peers import counters, emulator_process
+
+    from peg_torchrl.robot import ControllerRefused
+
+    key = tmp_path / "link.key"
+    key.write_text(bytes(range(32)).hex() + "\n")
+    os.chmod(key, 0o600)
+    with emulator_process(*EMULATOR_TASK, "watchdog_periods=100", f"auth_key_file={key}", "backend=c") as emu:
+        td = episode(emu.port, link={"auth_key_file": str(key)})
+        assert bool(td["next", "terminated"][-1])
+        with pytest.raises(ControllerRefused, match="takes only authenticated commands"):
+            episode(emu.port)
+    assert counters(emu.stdout)["auth_failed"] >= 1
+
+
+@needs_toolchain
+def test_junk_to_the_compiled_controller_is_dropped_and_counted():
+    import os
+    import random
+    import socket
+
+    from realtime_peers import counters, emulator_process
+
+    rng = random.Random(0)
+    with emulator_process(*EMULATOR_TASK, "watchdog_periods=100", "backend=c") as emu:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            for _ in range(2000):
+                sock.sendto(os.urandom(rng.randrange(1, 300)), ("127.0.0.1", emu.port))
+        finally:
+            sock.close()
+        td = episode(emu.port)  # still serving
+        assert bool(td["next", "terminated"][-1])
+    c = counters(emu.stdout)
+    malformed = sum(v for k, v in c.items() if k.startswith("malformed_"))
+    # every datagram that reached it (the kernel may drop some of a burst) is either junk,
+    # dropped and counted, or one of the episode's commands, answered
+    assert emu.returncode == 0 and malformed > 0 and malformed + c["replies"] == c["received"]
