@@ -8,7 +8,7 @@ WARN = -std=c99 -pedantic -Wall -Wextra -Werror -Wshadow -Wstrict-prototypes -Wm
 SAN = -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
 CFLAGS ?= -O1 -g
 ALL_CFLAGS = $(WARN) $(CFLAGS) -Iinclude
-CORE = src/crc32.c src/sha256.c src/protocol.c src/core.c
+CORE = src/crc32.c src/sha256.c src/protocol.c src/core.c src/units.c
 HEADERS = $(wildcard include/peg/*.h) tests/check.h
 FUZZ_INPUTS ?= 200000
 
@@ -18,7 +18,7 @@ MUJOCO_DIR ?=
 MUJOCO_LIB ?= $(firstword $(wildcard $(MUJOCO_DIR)/libmujoco.so.*))
 SIM_WATCHDOG_MAX ?= 100
 
-.PHONY: all test sim fuzz-long clean
+.PHONY: all test sim motoplus-check fuzz-long clean
 all: $(BUILD)/unit $(BUILD)/fuzz $(BUILD)/libpegcore.a
 
 $(BUILD):
@@ -43,7 +43,12 @@ $(BUILD)/peg-controller-sim: $(CORE) linux/sim_controller.c $(HEADERS) | $(BUILD
 	$(CC) $(WARN) $(CFLAGS) -O2 -Iinclude -isystem $(MUJOCO_DIR)/include -DPEG_MAX_WATCHDOG_PERIODS=$(SIM_WATCHDOG_MAX)u \
 	    -o $@ $(CORE) linux/sim_controller.c $(MUJOCO_LIB) -Wl,-rpath,$(MUJOCO_DIR) -lm
 
-test: $(BUILD)/unit $(BUILD)/fuzz
+# The MotoPlus application compiles with -Werror against the stand-in header (the SDK's
+# compiler and header are not here: docs/controller.md).
+motoplus-check: | $(BUILD)
+	$(CC) $(WARN) -Iinclude -Imotoplus/fake -c motoplus/peg_motoplus.c -o $(BUILD)/peg_motoplus.o
+
+test: $(BUILD)/unit $(BUILD)/fuzz motoplus-check
 	$(BUILD)/unit tests/golden_packets.txt
 	$(BUILD)/fuzz $(FUZZ_INPUTS) 1
 

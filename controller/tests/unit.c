@@ -13,6 +13,7 @@
 #include "peg/core.h"
 #include "peg/crc32.h"
 #include "peg/sha256.h"
+#include "peg/units.h"
 
 int peg_failures = 0;
 int peg_checks = 0;
@@ -471,6 +472,22 @@ static void test_config_maxima(void)
     CHECK(strcmp(peg_config_check(&cfg), "workspace_z_max_mm") == 0);
 }
 
+static void test_units(void)
+{
+    int bad = 0;
+    CHECK(peg_to_counts(1.2345675, PEG_UM_PER_MM, &bad) == 1235 && !bad);  /* mm -> µm, rounded */
+    CHECK(peg_to_counts(-1.2345, PEG_UM_PER_MM, &bad) == -1235 && !bad);   /* half away from zero */
+    CHECK(peg_to_counts(-2.00004, PEG_TENTH_MDEG_PER_DEG, &bad) == -20000 && !bad);
+    CHECK(peg_to_counts(-10.0, PEG_FCS_COUNTS_PER_N, &bad) == (int32_t)(-10.0 * PEG_FCS_COUNTS_PER_N) && !bad);
+    CHECK(peg_to_counts(1e12, PEG_UM_PER_MM, &bad) == 2147483647 && bad);
+    bad = 0;
+    CHECK(peg_to_counts(-1e12, PEG_UM_PER_MM, &bad) == -2147483647 && bad);
+    bad = 0;
+    CHECK(peg_to_counts(nan(""), 1.0, &bad) == 0 && bad);
+    CHECK(peg_from_counts(-20000, PEG_TENTH_MDEG_PER_DEG) == -2.0);
+    CHECK(peg_from_counts(peg_to_counts(0.0005, PEG_UM_PER_MM, NULL), PEG_UM_PER_MM) == 0.001);
+}
+
 int main(int argc, char **argv)
 {
     if (argc < 2) {
@@ -489,6 +506,7 @@ int main(int argc, char **argv)
     test_authentication();
     test_controller_stops();
     test_config_maxima();
+    test_units();
     printf("%d checks, %d failed\n", peg_checks, peg_failures);
     return peg_failures == 0 ? 0 : 1;
 }
