@@ -36,6 +36,7 @@ process), in real time (100 Hz, the 30 ms watchdog):
     python benchmarks/link.py                    # everything, about 6 minutes
     python benchmarks/link.py --rtt 500 --episodes 5 --cuts 10 --out link.json
     python benchmarks/link.py --only flood-pc flood-controller hijack slow wrap   # the attacks
+    python benchmarks/link.py --only rtt --backend both   # round trip: Python emulator and C controller
 
 Task: 50 µm clearance, 3 mm deep hole, 2.5 s episodes (the scripted expert inserts in
 about 1.2 s); safety limit 8 N downward against the 10 N push, so the clamp is active.
@@ -565,6 +566,9 @@ def main() -> None:
                     help="link.reply_spin_s of the round-trip measurement (0: sleep in select)")
     ap.add_argument("--idle-samples", type=int, default=10, help="round trips per idle gap")
     ap.add_argument("--stall-probe", type=float, default=20.0, help="seconds of 1 ms sleeps (stall probe)")
+    ap.add_argument("--backend", choices=("python", "both"), default="python",
+                    help="both: the round trip also against the compiled C controller (backend=c), "
+                         "in this run")
     ap.add_argument("--rt-priority", type=int, default=None,
                     help="run this process (the PC's link) under SCHED_FIFO at this priority (1-99; needs "
                          "CAP_SYS_NICE)")
@@ -636,7 +640,8 @@ def shared(args, only: set, results: dict) -> None:
         if "rtt" in only:
             results["round_trip"] = rtt = round_trip(port, args.rtt, args.reply_spin)
             for mode, r in rtt.items():
-                print(f"round trip {mode:4s} ({r['n']} at 100 Hz): p50 {r['rtt_us_p50']:.0f} us, p99 "
+                print(f"round trip {mode:4s} ({r['n']} at 100 Hz, python emulator): p50 "
+                      f"{r['rtt_us_p50']:.0f} us, p99 "
                       f"{r['rtt_us_p99']:.0f} us, max {r['rtt_us_max']:.0f} us; loop "
                       f"{r['loop_rate_hz']:.2f} Hz, "
                       f"send lateness p99 {r['lateness_us_p99']:.0f} us, missed {r['missed']}", flush=True)
@@ -674,6 +679,18 @@ def shared(args, only: set, results: dict) -> None:
             results["fuzz"] = fuzz(port, args.fuzz, args.seed)
     finally:
         results["emulator"] = e = stop_emulator(proc)
+    if "rtt" in only and args.backend == "both":
+        proc_c, port_c = start_emulator("backend=c")
+        try:
+            results["round_trip_c"] = rtt = round_trip(port_c, args.rtt, args.reply_spin)
+        finally:
+            results["controller_c"] = stop_emulator(proc_c)
+        for mode, r in rtt.items():
+            print(f"round trip {mode:4s} ({r['n']} at 100 Hz, compiled C controller): p50 "
+                  f"{r['rtt_us_p50']:.0f} "
+                  f"us, p99 {r['rtt_us_p99']:.0f} us, max {r['rtt_us_max']:.0f} us; loop "
+                  f"{r['loop_rate_hz']:.2f} Hz, send lateness p99 {r['lateness_us_p99']:.0f} us, missed "
+                  f"{r['missed']}", flush=True)
     if "fuzz" in only:
         f = results["fuzz"]
         bad = sum(v for k, v in e["counters"].items() if k.startswith("malformed_") or k == "foreign")
