@@ -350,12 +350,20 @@ def test_one_robot_only_and_bad_link_settings():
 
 
 def test_measured_force_limit_ends_the_episode_with_a_safe_stop(emulator):
-    # the hole bottom pushes back with the push force: a 6 N measured-force limit trips there
-    env = hw_env(emulator.address[1], safety={"max_measured_force_n": 6.0})
+    # pushing 6 N down and 4 N sideways: once in the hole its wall and bottom push back with
+    # more than the 6 N measured-force limit (the down-force limit may not exceed that limit)
+    env = hw_env(emulator.address[1], mode="wrench", transforms=False,
+                 safety={"max_measured_force_n": 6.0, "max_down_force_n": 6.0})
     try:
-        td = env.rollout(400, expert(), break_when_any_done=True)
-        base = env.base_env
-        assert bool(td["next", "truncated"][-1]) and float(td["next", "physics_error"][-1]) == 1.0
+        push = torch.tensor([4.0, 0.0, -6.0, 0.0, 0.0, 0.0], dtype=env.action_spec.dtype)
+        td = env.reset()
+        for _ in range(400):
+            td = env.step(td.set("action", push))
+            if bool(td["next", "done"]):
+                break
+            td = td["next"]
+        base = env
+        assert bool(td["next", "truncated"]) and float(td["next", "physics_error"]) == 1.0
         assert len(base.safety_stops) == 1 and "measured force" in base.safety_stops[0]
         assert wait_for(lambda: emulator.state == ControllerState.SAFE_STOPPED)
         td = env.reset()  # the next episode re-arms

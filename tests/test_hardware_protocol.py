@@ -212,13 +212,16 @@ def test_clamp_to_limits_and_rate_limit(caplog):
     f.reset()
     with caplog.at_level("DEBUG", logger="peg_torchrl.hardware.safety"):
         out = f((30.0, -30.0, -120.0, 1.0, -1.0, 0.05), POSE0, ZERO6)
-    # clamped to (2, -2, -12, 0.1, -0.1, 0.05), then at most 10 N per 10 ms from zero
-    assert out == pytest.approx([2.0, -2.0, -10.0, 0.1, -0.1, 0.05])
+    # clamped to (2, -2, -12, 0.1, -0.1, 0.05), then at most 10 N per 10 ms from zero, then
+    # the lateral force scaled to its 2 N norm
+    r = 2.0 / 2 ** 0.5
+    assert out == pytest.approx([r, -r, -10.0, 0.1, -0.1, 0.05])
     out = f((30.0, -30.0, -120.0, 1.0, -1.0, 0.05), POSE0, ZERO6)
     assert out[2] == pytest.approx(-12.0)
     out = f((0.0, 0.0, 50.0, 0.0, 0.0, 0.0), POSE0, ZERO6)
     assert out[2] == pytest.approx(-2.0)  # the rate limit on the way back too
     assert f.counts["clamp_Fz"] == 3 and f.counts["rate_Fz"] == 2 and f.counts["clamp_Mx"] == 2
+    assert f.counts["clamp_lateral"] == 2
     assert any("Fz -120 clamped to -12" in r.getMessage() for r in caplog.records)
     assert any(r.levelname == "WARNING" for r in caplog.records)  # the first of each kind
     assert max(f.max_abs_sent[:3]) <= 12.0

@@ -106,14 +106,17 @@ class SafetyConfig:
     (:class:`~peg_torchrl.robot.safety.SafetyFilter`).
 
     Commanded wrench, clamped per axis: downward force ``-Fz <= max_down_force_n``, upward
-    ``Fz <= max_up_force_n``, lateral ``|Fx|, |Fy| <= max_lateral_force_n``, torques
+    ``Fz <= max_up_force_n``, lateral ``|Fx|, |Fy|`` and their norm ``<= max_lateral_force_n``,
+    torques
     ``|Mx|, |My|, |Mz| <= max_torque_nm``; rate-limited per axis to
     ``max_force_rate_n_per_s`` and ``max_torque_rate_nm_per_s`` (from zero after a reset).
     Workspace: a box around the hole (tip x, y within ``±workspace_xy_mm``, z in
     [``workspace_z_min_mm``, ``workspace_z_max_mm``], hole frame): on its faces the force
     pushing further out is zeroed; more than ``workspace_stop_margin_mm`` outside it, safe-stop.
     Measured wrench: a force norm above ``max_measured_force_n`` or a torque norm above
-    ``max_measured_torque_nm`` at the wrist triggers safe-stop. The controller's reply: a
+    ``max_measured_torque_nm`` at the wrist triggers safe-stop, as does a tip tilted more than
+    ``max_tilt_deg`` (roll or pitch). ``max_down_force_n`` may not exceed
+    ``max_measured_force_n``. The controller's reply: a
     ``LIMIT_HIT``, or an applied wrench more than ``applied_force_tolerance_n`` /
     ``applied_torque_tolerance_nm`` from the sent one on an axis, triggers safe-stop.
     No limit may exceed the robot's configured maximum (``robot_max_force_n``,
@@ -137,6 +140,7 @@ class SafetyConfig:
     workspace_stop_margin_mm: float = bounded(2.0, ge=0, unit="mm")
     max_measured_force_n: float = bounded(60.0, gt=0, unit="N")
     max_measured_torque_nm: float = bounded(3.0, gt=0, unit="N·m")
+    max_tilt_deg: float = bounded(10.0, gt=0, le=90.0, unit="deg", note="|roll|, |pitch| of the tip")
     applied_force_tolerance_n: float = bounded(0.5, ge=0, unit="N", note="applied vs sent, per axis")
     applied_torque_tolerance_nm: float = bounded(0.05, ge=0, unit="N·m", note="applied vs sent, per axis")
 
@@ -153,6 +157,9 @@ class SafetyConfig:
             value = getattr(self, name)
             require(value <= bound, f"safety.{name}", value,
                     f"in (0, {robot}={bound:g}]: a limit above the robot maximum is refused")
+        require(self.max_down_force_n <= self.max_measured_force_n, "safety.max_down_force_n",
+                self.max_down_force_n, f"<= safety.max_measured_force_n={self.max_measured_force_n:g} N (pushing "
+                "at the limit must not trip the measured-force stop)")
         require(self.workspace_z_min_mm < self.workspace_z_max_mm, "safety.workspace_z_min_mm",
                 self.workspace_z_min_mm, f"< workspace_z_max_mm={self.workspace_z_max_mm} mm")
 

@@ -1,10 +1,14 @@
 """PC-side safety: every commanded wrench passes :class:`SafetyFilter` before it is sent.
 
 Per command, in this order: refuse a non-finite wrench (``ValueError``); stop if the last
-measured wrench or pose is beyond its limit (:class:`SafetyStop`, the caller sends
-safe-stop); clamp each axis to its limit; zero the force that pushes the tip further out
-of the workspace box when it is on or beyond a face; rate-limit each axis against the
-previous command. Each clamp is counted in :attr:`SafetyFilter.counts`, logged at DEBUG
+measured wrench, pose or tilt is beyond its limit (:class:`SafetyStop`, the caller sends
+safe-stop); clamp each axis to its limit; rate-limit each axis against the previous command
+(a step towards zero is never limited); scale the lateral force down to its norm limit;
+zero the force that pushes the tip further out of the workspace box when it is on or beyond
+a face. Every step after the clamp only moves components towards zero, so the invariants
+hold by construction, whatever the sequence of requests: no component above its limit
+and no lateral force above the norm limit; no step away from zero larger than the rate
+limit; no force pushing further out of the box. Each clamp is counted in :attr:`SafetyFilter.counts`, logged at DEBUG
 with its values and at WARNING the first time per episode per kind (the episode's totals
 are logged at WARNING by :meth:`SafetyFilter.reset`); each stop is logged at ERROR.
 
@@ -90,6 +94,10 @@ class SafetyFilter:
         if not torque <= c.max_measured_torque_nm:
             self._stop("measured_torque", f"measured torque {torque:.3f} N·m is above the limit "
                                           f"max_measured_torque_nm={c.max_measured_torque_nm:g} N·m")
+        roll, pitch = pose[3], pose[4]
+        if not (abs(roll) <= c.max_tilt_deg and abs(pitch) <= c.max_tilt_deg):  # also catches NaN
+            self._stop("tilt", f"tip tilted roll {roll:.3f} deg, pitch {pitch:.3f} deg: beyond the limit "
+                               f"max_tilt_deg={c.max_tilt_deg:g} deg")
         m = c.workspace_stop_margin_mm
         x, y, z = pose[0], pose[1], pose[2]
         box = (-c.workspace_xy_mm - m <= x <= c.workspace_xy_mm + m
@@ -134,7 +142,21 @@ class SafetyFilter:
                 self._event(f"clamp_{AXES[i]}", f"{AXES[i]} {w[i]:+.4g} clamped to {clamped:+.4g} "
                                                 f"(limits [{self.low[i]:+g}, {self.high[i]:+g}])")
                 w[i] = clamped
+        for i in range(6):
+            last, delta = self._last[i], w[i] - self._last[i]
+            towards_zero = min(0.0, last) <= w[i] <= max(0.0, last)
+            if not towards_zero and abs(delta) > self.max_delta[i]:
+                limited = last + math.copysign(self.max_delta[i], delta)
+                self._event(f"rate_{AXES[i]}", f"{AXES[i]} step {delta:+.4g} rate-limited to "
+                                               f"{limited - last:+.4g} per {self.period_s:g} s")
+                w[i] = limited
         c = self.config
+        lateral = math.hypot(w[0], w[1])
+        if lateral > c.max_lateral_force_n:
+            scale = c.max_lateral_force_n / lateral
+            self._event("clamp_lateral", f"lateral force {lateral:.4g} N scaled to its limit "
+                                         f"max_lateral_force_n={c.max_lateral_force_n:g} N")
+            w[0], w[1] = w[0] * scale, w[1] * scale
         xy, zlo, zhi = c.workspace_xy_mm, c.workspace_z_min_mm, c.workspace_z_max_mm
         outward = ((pose[0] >= xy and w[0] > 0) or (pose[0] <= -xy and w[0] < 0),
                    (pose[1] >= xy and w[1] > 0) or (pose[1] <= -xy and w[1] < 0),
@@ -144,13 +166,6 @@ class SafetyFilter:
                 self._event(f"workspace_{AXES[i]}", f"{AXES[i]} {w[i]:+.4g} zeroed: tip at "
                                                     f"{pose[i]:+.3f} mm is on the workspace face")
                 w[i] = 0.0
-        for i in range(6):
-            delta = w[i] - self._last[i]
-            if abs(delta) > self.max_delta[i]:
-                limited = self._last[i] + math.copysign(self.max_delta[i], delta)
-                self._event(f"rate_{AXES[i]}", f"{AXES[i]} step {delta:+.4g} rate-limited to "
-                                               f"{limited - self._last[i]:+.4g} per {self.period_s:g} s")
-                w[i] = limited
         self._last = w
         for i in range(6):
             self.max_abs_sent[i] = max(self.max_abs_sent[i], abs(w[i]))
