@@ -158,8 +158,8 @@ class SafetyConfig:
             require(value <= bound, f"safety.{name}", value,
                     f"in (0, {robot}={bound:g}]: a limit above the robot maximum is refused")
         require(self.max_down_force_n <= self.max_measured_force_n, "safety.max_down_force_n",
-                self.max_down_force_n, f"<= safety.max_measured_force_n={self.max_measured_force_n:g} N (pushing "
-                "at the limit must not trip the measured-force stop)")
+                self.max_down_force_n, f"<= safety.max_measured_force_n={self.max_measured_force_n:g} N "
+                "(pushing at the limit must not trip the measured-force stop)")
         require(self.workspace_z_min_mm < self.workspace_z_max_mm, "safety.workspace_z_min_mm",
                 self.workspace_z_min_mm, f"< workspace_z_max_mm={self.workspace_z_max_mm} mm")
 

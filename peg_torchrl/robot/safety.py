@@ -8,9 +8,10 @@ zero the force that pushes the tip further out of the workspace box when it is o
 a face. Every step after the clamp only moves components towards zero, so the invariants
 hold by construction, whatever the sequence of requests: no component above its limit
 and no lateral force above the norm limit; no step away from zero larger than the rate
-limit; no force pushing further out of the box. Each clamp is counted in :attr:`SafetyFilter.counts`, logged at DEBUG
-with its values and at WARNING the first time per episode per kind (the episode's totals
-are logged at WARNING by :meth:`SafetyFilter.reset`); each stop is logged at ERROR.
+limit; no force pushing further out of the box. Each clamp is counted in
+:attr:`SafetyFilter.counts`, logged at DEBUG with its values and at WARNING the first time
+per episode per kind (the episode's totals are logged at WARNING by
+:meth:`SafetyFilter.reset`); each stop is logged at ERROR.
 
 Standard library only (no MuJoCo, no torch).
 """
