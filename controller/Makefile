@@ -18,7 +18,7 @@ MUJOCO_DIR ?=
 MUJOCO_LIB ?= $(firstword $(wildcard $(MUJOCO_DIR)/libmujoco.so.*))
 SIM_WATCHDOG_MAX ?= 100
 
-.PHONY: all test sim motoplus-check fuzz-long clean
+.PHONY: all test sim harness motoplus-check fuzz-long clean
 all: $(BUILD)/unit $(BUILD)/fuzz $(BUILD)/libpegcore.a
 
 $(BUILD):
@@ -42,6 +42,12 @@ $(BUILD)/peg-controller-sim: $(CORE) linux/sim_controller.c $(HEADERS) | $(BUILD
 	@test -n "$(MUJOCO_LIB)" || { echo "set MUJOCO_DIR to the mujoco package (libmujoco.so.*, include/)"; exit 2; }
 	$(CC) $(WARN) $(CFLAGS) -O2 -Iinclude -isystem $(MUJOCO_DIR)/include -DPEG_MAX_WATCHDOG_PERIODS=$(SIM_WATCHDOG_MAX)u \
 	    -o $@ $(CORE) linux/sim_controller.c $(MUJOCO_LIB) -Wl,-rpath,$(MUJOCO_DIR) -lm
+
+# The core as a shared library with a C entry point for the Python property tests.
+harness: $(BUILD)/libpegharness.so
+
+$(BUILD)/libpegharness.so: $(CORE) tests/harness.c $(HEADERS) | $(BUILD)
+	$(CC) $(WARN) $(CFLAGS) -Iinclude -fPIC -shared -o $@ $(CORE) tests/harness.c -lm
 
 # The MotoPlus application compiles with -Werror against the stand-in header (the SDK's
 # compiler and header are not here: docs/controller.md).

@@ -1,6 +1,7 @@
-"""Property-based tests (hypothesis) of the PC's safety filter: over random limits, random
-request sequences and random poses (inside the stop margin), every wrench it sends holds
-the invariants docs/hardware.md states, whatever came before:
+"""Property-based tests (hypothesis) of the PC's safety filter, and of the C controller's
+own limits with the same request generator: over random limits, random request sequences
+and random poses (inside the stop margin), every wrench the PC sends holds the invariants
+docs/hardware.md states, whatever came before:
 
 - no component above its limit, and no lateral force above the norm limit;
 - no step away from zero larger than the rate limit (a step towards zero is free);
@@ -106,3 +107,58 @@ def test_a_down_force_limit_above_the_measured_force_stop_is_refused():
     with pytest.raises(ValueError, match=r"safety.max_down_force_n=70.0 is invalid: expected <= "
                                          r"safety.max_measured_force_n=60 N"):
         SafetyConfig(max_down_force_n=70.0)
+
+
+# --- the same requests through the C controller's core (controller/, via ctypes) ----------------
+
+CONTROLLER = __import__("pathlib").Path(__file__).resolve().parents[1] / "controller"
+
+
+@pytest.fixture(scope="module")
+def c_core(tmp_path_factory):
+    import ctypes
+    import shutil
+    import subprocess
+
+    if shutil.which("make") is None or shutil.which("cc") is None:
+        pytest.skip("no C toolchain (.ci/run installs gcc and make)")
+    build = tmp_path_factory.mktemp("controller")
+    subprocess.run(["make", "-s", "-C", str(CONTROLLER), f"BUILD={build}", "harness"], check=True,
+                   capture_output=True)
+    lib = ctypes.CDLL(str(build / "libpegharness.so"))
+    lib.peg_harness_run.restype = ctypes.c_int
+    return lib
+
+
+def run_c(lib, limits, requests):
+    import ctypes
+
+    n = len(requests)
+    flat = (ctypes.c_double * (6 * n))(*[v for r in requests for v in r])
+    refs = (ctypes.c_double * (6 * n))()
+    hits = (ctypes.c_int * n)()
+    rc = lib.peg_harness_run((ctypes.c_double * 4)(*limits), flat, n, refs, hits)
+    assert rc == 0
+    return [list(refs[6 * k:6 * k + 6]) for k in range(n)], list(hits)
+
+
+@settings(max_examples=300, deadline=None)
+@given(force=st.floats(0.5, 78.45), torque=st.floats(0.05, 10.0), force_rate=st.floats(10.0, 5000.0),
+       torque_rate=st.floats(1.0, 100.0),
+       requests=st.lists(st.lists(finite, min_size=6, max_size=6), min_size=1, max_size=25))
+def test_the_c_controller_keeps_its_limits_for_any_request_sequence(c_core, force, torque, force_rate,
+                                                                    torque_rate, requests):
+    """The controller's own clamp and rate limit, independent of the PC: every reference
+    within its limit, every step away from zero within the rate limit (from zero after the
+    RESET), and LIMIT_HIT exactly when the request was not applied as sent."""
+    refs, hits = run_c(c_core, (force, torque, force_rate, torque_rate), requests)
+    step = [force_rate * 0.01] * 3 + [torque_rate * 0.01] * 3
+    limit = [force] * 3 + [torque] * 3
+    last = [0.0] * 6
+    for request, ref, hit in zip(requests, refs, hits):
+        for i in range(6):
+            assert abs(ref[i]) <= limit[i] + EPS
+            within_step = abs(ref[i] - last[i]) <= step[i] + 1e-9 * max(1.0, step[i])
+            assert towards_zero(ref[i], last[i]) or within_step
+        assert bool(hit) == any(ref[i] != request[i] for i in range(6))
+        last = ref
