@@ -206,3 +206,46 @@ def test_junk_to_the_compiled_controller_is_dropped_and_counted():
     # every datagram that reached it (the kernel may drop some of a burst) is either junk,
     # dropped and counted, or one of the episode's commands, answered
     assert emu.returncode == 0 and malformed > 0 and malformed + c["replies"] == c["received"]
+
+
+@needs_toolchain
+def test_peg_eval_peg_collect_and_a_gail_smoke_run_against_the_compiled_controller(tmp_path):
+    """The commands a user runs against the robot, with the compiled controller as the robot:
+    peg-eval (a process), peg-collect teleop (a replayed device) and peg-train GAIL at
+    smoke size, all through env=hardware on loopback."""
+    import json
+    import os
+    import sys
+
+    from realtime_peers import counters, emulator_process
+    from test_hardware_cli import ENV_ARGS, LOOSE, _compose
+
+    from peg_torchrl.cli import collect
+    from peg_torchrl.collection import record_scripted
+    from peg_torchrl.data import read_demos
+    from peg_torchrl.trainers import train
+
+    bin_dir = Path(sys.executable).parent
+    demos = tmp_path / "scripted"
+    task = {"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}}
+    record_scripted(demos, 1, seed=0, clearance_um=50.0, task=task, progress=False)
+    with emulator_process(*EMULATOR_TASK, "watchdog_periods=100", "backend=c") as emu:
+        run = subprocess.run([str(bin_dir / "peg-eval"), *ENV_ARGS, f"env.port={emu.port}", *LOOSE,
+                              "n_episodes=2", "policy=scripted", f"hydra.run.dir={tmp_path / 'eval'}"],
+                             capture_output=True, text=True, timeout=240,
+                             env={**os.environ, "MUJOCO_GL": "egl"})
+        assert run.returncode == 0, run.stderr[-3000:]
+        assert json.loads((tmp_path / "eval" / "eval.json").read_text())["success_rate"] == 1.0
+        cfg = _compose("collect", [*ENV_ARGS, *LOOSE, f"env.port={emu.port}", "demos=teleop", "device=replay",
+                                   f"device.path={demos}", "demos.viewer=false", "demos.realtime=false",
+                                   "demos.save_failures=true", "n_episodes=1",
+                                   f"demos.path={tmp_path / 'teleop'}"])
+        assert collect(cfg, tmp_path / "collect")["saved"] == 1
+        assert read_demos(tmp_path / "teleop").episode(0).shape[0] >= 50
+        cfg = _compose("config", ["experiment=smoke", "env=hardware", f"env.port={emu.port}", *LOOSE,
+                                  "algo.episodes=1", "eval.episodes=1", f"demos.path={tmp_path / 'demos'}",
+                                  "n_demos=2", "progress=false", "plots=false"])
+        result = train(cfg, tmp_path / "train")
+        assert (tmp_path / "train" / "policy.pt").is_file() and result["eval"]["n_episodes"] == 1
+    c = counters(emu.stdout)
+    assert emu.returncode == 0 and c["run"] >= 100 and c["reset"] >= 4
