@@ -37,6 +37,7 @@ process), in real time (100 Hz, the 30 ms watchdog):
     python benchmarks/link.py --rtt 500 --episodes 5 --cuts 10 --out link.json
     python benchmarks/link.py --only flood-pc flood-controller hijack slow wrap   # the attacks
     python benchmarks/link.py --only rtt --backend both   # round trip: Python emulator and C controller
+    python benchmarks/link.py --only busy --backend both  # links lost with 0, 1, 2 busy processes
 
 Task: 50 µm clearance, 3 mm deep hole, 2.5 s episodes (the scripted expert inserts in
 about 1.2 s); safety limit 8 N downward against the 10 N push, so the clamp is active.
@@ -74,7 +75,8 @@ TASK = dict(clearance_um=50.0, task={"geometry": {"hole_depth_mm": 3.0}, "episod
 LIMIT_N = 8.0
 
 
-SECTIONS = ("rtt", "idle", "loss", "cut", "fuzz", "flood-pc", "flood-controller", "hijack", "slow", "wrap")
+SECTIONS = ("rtt", "idle", "loss", "cut", "fuzz", "flood-pc", "flood-controller", "hijack", "slow", "wrap",
+            "busy")
 TARGET_STOP_MS = 31.0  # 3 periods + 1 ms
 START = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 PUSH = (0.0, 0.0, -5.0, 0.0, 0.0, 0.0)
@@ -347,6 +349,42 @@ def slow_controller(n_episodes: int, seed: int, delay_s: float = 0.009) -> dict:
             "emulator_returncode": e["returncode"]}
 
 
+_BUSY = "while True:\n    pass\n"
+
+
+def busy_machine(n_episodes: int, seed: int, busy: int, backend: str) -> dict:
+    """Episodes of the scripted expert in real time against the emulator (``backend``) while
+    ``busy`` other processes spin on this machine's CPUs: links lost."""
+    hogs = [subprocess.Popen([sys.executable, "-c", _BUSY]) for _ in range(busy)]
+    emu, port = start_emulator(f"backend={backend}")
+    lost = completed = success = 0
+    try:
+        env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK, link={"realtime": True})
+        policy = ScriptedExpert(seed=seed).as_module()
+        for _ in range(n_episodes):
+            try:
+                td = env.reset()
+                while True:
+                    td = env.step(policy(td))
+                    if bool(td["next", "done"]):
+                        completed += 1
+                        success += bool(td["next", "terminated"])
+                        break
+                    td = td["next"]
+            except LinkLost:
+                lost += 1
+                time.sleep(0.05)
+        s = env.base_env.link.stats.summary()
+        env.close()
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+        stop_emulator(emu)
+    return {"backend": backend, "busy_processes": busy, "episodes": n_episodes, "completed": completed,
+            "successes": success, "link_lost": lost, "missed": s["missed"], "rtt_us_p99": s["rtt_us_p99"]}
+
+
 def sequence_wrap(steps: int = 40) -> dict:
     """Both counters a few packets before 2³² − 1, ``steps`` RUNs through the wrap, then
     silence (in-process emulator, lock-step: this case is about the numbers)."""
@@ -559,6 +597,8 @@ def main() -> None:
     ap.add_argument("--floods", type=int, default=20, help="trials of each flood case")
     ap.add_argument("--hijacks", type=int, default=20, help="hijack attempts (one per episode)")
     ap.add_argument("--slow-episodes", type=int, default=20, help="episodes against the 9 ms controller")
+    ap.add_argument("--busy", type=int, nargs="+", default=[0, 1, 2], help="busy processes beside the link")
+    ap.add_argument("--busy-episodes", type=int, default=20, help="episodes per busy level")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--idle-gaps", type=float, nargs="*", default=[0.05, 0.2, 1.0],
                     help="idle gaps (s) before the first-command round trips")
@@ -621,6 +661,15 @@ def main() -> None:
               f"{r['link_lost']} links lost, both wrapped: {r['both_wrapped']}; then silence: "
               f"{_latency_text(r)}",
               flush=True)
+    if "busy" in only:
+        results["busy"] = []
+        for backend in ("python", "c") if args.backend == "both" else ("python",):
+            for busy in args.busy:
+                r = busy_machine(args.busy_episodes, args.seed, busy, backend)
+                results["busy"].append(r)
+                print(f"{busy} busy process(es), {backend} controller: {r['completed']}/{r['episodes']} "
+                      f"episodes completed ({r['successes']} inserted), {r['link_lost']} links lost, "
+                      f"{r['missed']} replies missed, round trip p99 {r['rtt_us_p99']:.0f} us", flush=True)
     steal1 = cpu_steal_s()
     if steal0 is not None and steal1 is not None:
         wall = time.monotonic() - t0

@@ -97,6 +97,7 @@ def test_the_compiled_controller_gives_the_python_emulators_trajectory():
 
 
 @needs_toolchain
+@pytest.mark.realtime
 def test_a_cut_link_makes_the_compiled_controller_hold_within_its_watchdog_time():
     from realtime_peers import counters, emulator_process, proxy_process, watchdog_trips_ms
 

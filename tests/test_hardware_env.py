@@ -101,6 +101,7 @@ def test_same_seed_same_trajectory_as_the_simulated_env(emulator):
 EMULATOR_TASK = ("clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5")
 
 
+@pytest.mark.realtime
 def test_a_full_episode_in_real_time():
     # The emulator as its own process, as on the robot: an emulator thread in this process
     # would share the interpreter lock with the PC's 100 Hz loop that this test times.
@@ -174,6 +175,7 @@ def test_actions_outside_the_action_space_are_refused_before_sending(emulator):
         wrench.close()
 
 
+@pytest.mark.realtime
 def test_cut_link_trips_both_watchdogs_then_reset_rearms():
     # the emulator and the proxy in their own processes: the watchdog times measured here are
     # the link's, not this process's scheduling of their threads
@@ -204,6 +206,7 @@ def test_cut_link_trips_both_watchdogs_then_reset_rearms():
     assert "holding, wrench zeroed" in emu.stderr and counters(emu.stdout)["watchdog_trips"] == 1
 
 
+@pytest.mark.realtime
 def test_controller_watchdog_when_the_pc_stalls():
     with emulator_process(*EMULATOR_TASK) as emu:
         env = make_hardware_env(0, host="127.0.0.1", port=emu.port, task=task_config(),

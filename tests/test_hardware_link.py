@@ -162,6 +162,7 @@ def test_fuzzed_replies_never_crash_the_link():
         assert sum(link.stats.malformed.values()) == n_junk and link.stats.accepted == 500
 
 
+@pytest.mark.realtime
 def test_watchdog_sends_safe_stop_and_raises_link_lost():
     with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
         link.start()
@@ -235,6 +236,7 @@ def test_mismatched_control_period_is_refused():
             link.start()
 
 
+@pytest.mark.realtime
 def test_realtime_loop_runs_at_100_hz():
     # the controller in its own process: a thread here would share the interpreter lock with
     # the loop this test times
@@ -249,6 +251,7 @@ def test_realtime_loop_runs_at_100_hz():
         assert 85.0 <= s["loop_rate_hz"] <= 102.0, s["loop_rate_hz"]
 
 
+@pytest.mark.realtime
 def test_late_loop_counts_an_overrun_and_an_idle_gap_does_not():
     with fake_controller_process() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
         link.start()
@@ -301,6 +304,7 @@ def test_a_flood_of_junk_cannot_hold_the_pcs_receive_loop_past_its_deadline():
         assert sum(link.stats.malformed.values()) - before == RECEIVE_BUDGET  # a bounded pass
 
 
+@pytest.mark.realtime
 def test_a_controller_answering_at_9_ms_of_10_never_loses_the_link():
     """The spec lets the controller answer up to the period; the PC's reply timeout (1.5
     periods) leaves a margin, so 2 s at 100 Hz against a controller (its own process) that
