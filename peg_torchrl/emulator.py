@@ -52,9 +52,11 @@ from peg_torchrl.robot.config import (
     GP8_RATED_TORQUE_NM,
     check_host,
     check_port,
+    controller_limits_problem,
     outside_box,
 )
 from peg_torchrl.robot.protocol import (
+    CONFIG_FIELDS,
     RECEIVE_BUDGET,
     ZERO6,
     Command,
@@ -64,6 +66,7 @@ from peg_torchrl.robot.protocol import (
     PacketType,
     State,
     Status,
+    config_values,
     decode,
     encode_state,
     next_seq,
@@ -323,9 +326,35 @@ class RobotEmulator(Serving):
             return
         else:
             self._last_cmd_seq = cmd.seq
+            if cmd.mode == Mode.CONFIGURE:
+                detail = self._configure(cmd)
+                self.events.last_command_ns = time.monotonic_ns()
+                self._reply(cmd, addr, Status.CONFIG_REFUSED if detail else Status.NONE, detail)
+                return
             self._apply(cmd)
         self.events.last_command_ns = time.monotonic_ns()
         self._reply(cmd, addr)
+
+    def _configure(self, cmd: Command) -> int:
+        """Apply the limits of a CONFIGURE (0), or refuse them: the 1-based index of the first
+        setting outside the controller's maxima, nothing changed. The emulator models the
+        force and torque clamps and the RESET box; the rate, tilt and measured-force limits
+        are the compiled controller's (controller/)."""
+        c = self.counts
+        c["configure"] += 1
+        values = config_values(cmd)
+        problem = controller_limits_problem(values)
+        if problem is not None:
+            c["config_refused"] += 1
+            log.warning("emulator: CONFIGURE refused: %s=%r is invalid: expected %s", problem[0],
+                        values[problem[0]], problem[1])
+            return CONFIG_FIELDS.index(problem[0]) + 1
+        cfg = self.config
+        cfg.robot_max_force_n, cfg.robot_max_torque_nm = values["max_force_n"], values["max_torque_nm"]
+        cfg.workspace_xy_mm = values["workspace_xy_mm"]
+        cfg.workspace_z_min_mm = values["workspace_z_min_mm"]
+        cfg.workspace_z_max_mm = values["workspace_z_max_mm"]
+        return 0
 
     def press_estop(self) -> None:
         """Press the emulated emergency stop: hold, zero wrench, refuse RUN and RESET, and
@@ -426,7 +455,7 @@ class RobotEmulator(Serving):
         last = self.events.last_command_ns
         return last is not None and time.monotonic_ns() - last < self.watchdog_ns
 
-    def _reply(self, cmd: Command, addr, extra: Status = Status.NONE) -> None:
+    def _reply(self, cmd: Command, addr, extra: Status = Status.NONE, detail: int = 0) -> None:
         self._seq = next_seq(self._seq)
         p = self.physics
         values = [*p.peg_pose(), *p.wrist_wrench(), *p.wrench_command(), self.task.penetration_um]
@@ -437,7 +466,7 @@ class RobotEmulator(Serving):
                    pose=values[:6], wrench=values[6:12], applied_wrench=values[12:18],
                    period_us=self.period_us, time_ns=int(round(self.steps * self.period_s * 1e9)),
                    t_send_ns=time.monotonic_ns(), t_echo_ns=cmd.t_send_ns, penetration_um=values[18],
-                   session=self.session)
+                   session=self.session, detail=detail)
         if self._delay_ns:
             self._wait_until(self._arrived_ns + self._delay_ns)
         try:

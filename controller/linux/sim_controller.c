@@ -346,8 +346,8 @@ static void put_count(int *first, const char *name, uint32_t v)
 
 static void print_counters(const peg_core *c, const sim_robot *r)
 {
-    static const char *const modes[PEG_MODE_STOP_LINK + 1] = {"", "start_link_cmd", "reset", "run", "hold",
-                                                              "safe_stop", "stop_link"};
+    static const char *const modes[PEG_MODE_CONFIGURE + 1] = {"", "start_link_cmd", "reset", "run", "hold",
+                                                              "safe_stop", "stop_link", "configure_cmd"};
     const peg_counters *n = &c->counts;
     int first = 1, i;
     char name[40];
@@ -368,6 +368,8 @@ static void print_counters(const peg_core *c, const sim_robot *r)
     put_count(&first, "rate_limited", n->rate_limited);
     put_count(&first, "watchdog_trips", n->watchdog_trips);
     put_count(&first, "faults", n->faults);
+    put_count(&first, "configure", n->configure);
+    put_count(&first, "config_refused", n->config_refused);
     for (i = 1; i < PEG_DECODE_REASONS; i++) {
         snprintf(name, sizeof name, "malformed_%s", peg_decode_reason((peg_decode_result)i));
         put_count(&first, name, n->malformed[i]);

@@ -30,6 +30,26 @@ static int within(double v, double lo, double hi)
     return isfinite(v) && v >= lo && v <= hi;
 }
 
+static int positive_within(double v, double hi)
+{
+    return isfinite(v) && v > 0.0 && v <= hi;
+}
+
+const char *const peg_config_fields[PEG_CONFIG_FIELDS] = {
+    "max_force_n",     "max_torque_nm",     "max_force_rate_n_per_s", "max_torque_rate_nm_per_s",
+    "workspace_xy_mm", "max_tilt_deg",      "workspace_z_min_mm",     "workspace_z_max_mm",
+    "max_measured_force_n", "max_measured_torque_nm"};
+
+unsigned peg_config_field_index(const char *name)
+{
+    unsigned i;
+    if (name == NULL) return 0;
+    for (i = 0; i < PEG_CONFIG_FIELDS; i++) {
+        if (strcmp(name, peg_config_fields[i]) == 0) return i + 1u;
+    }
+    return 0;
+}
+
 const char *peg_config_check(const peg_config *c)
 {
     if (c == NULL) {
@@ -44,20 +64,24 @@ const char *peg_config_check(const peg_config *c)
     if (c->session_timeout_ms < 1u) {
         return "session_timeout_ms";
     }
-    if (!within(c->max_force_n, 1e-9, PEG_GP8_RATED_FORCE_N)) {
+    /* the CONFIGURE settings, in the order of peg_config_fields (the first bad one is named) */
+    if (!positive_within(c->max_force_n, PEG_GP8_RATED_FORCE_N)) {
         return "max_force_n";
     }
-    if (!within(c->max_torque_nm, 1e-9, PEG_GP8_RATED_TORQUE_NM)) {
+    if (!positive_within(c->max_torque_nm, PEG_GP8_RATED_TORQUE_NM)) {
         return "max_torque_nm";
     }
-    if (!within(c->max_force_rate_n_per_s, 1e-9, PEG_MAX_FORCE_RATE_N_PER_S)) {
+    if (!positive_within(c->max_force_rate_n_per_s, PEG_MAX_FORCE_RATE_N_PER_S)) {
         return "max_force_rate_n_per_s";
     }
-    if (!within(c->max_torque_rate_nm_per_s, 1e-9, PEG_MAX_TORQUE_RATE_NM_PER_S)) {
+    if (!positive_within(c->max_torque_rate_nm_per_s, PEG_MAX_TORQUE_RATE_NM_PER_S)) {
         return "max_torque_rate_nm_per_s";
     }
-    if (!within(c->workspace_xy_mm, 1e-9, PEG_MAX_WORKSPACE_XY_MM)) {
+    if (!positive_within(c->workspace_xy_mm, PEG_MAX_WORKSPACE_XY_MM)) {
         return "workspace_xy_mm";
+    }
+    if (!positive_within(c->max_tilt_deg, PEG_MAX_TILT_DEG)) {
+        return "max_tilt_deg";
     }
     if (!within(c->workspace_z_min_mm, PEG_MIN_WORKSPACE_Z_MM, PEG_MAX_WORKSPACE_Z_MM)) {
         return "workspace_z_min_mm";
@@ -66,13 +90,10 @@ const char *peg_config_check(const peg_config *c)
         !(c->workspace_z_max_mm > c->workspace_z_min_mm)) {
         return "workspace_z_max_mm";
     }
-    if (!within(c->max_tilt_deg, 1e-9, PEG_MAX_TILT_DEG)) {
-        return "max_tilt_deg";
-    }
-    if (!within(c->max_measured_force_n, 1e-9, PEG_GP8_RATED_FORCE_N)) {
+    if (!positive_within(c->max_measured_force_n, PEG_GP8_RATED_FORCE_N)) {
         return "max_measured_force_n";
     }
-    if (!within(c->max_measured_torque_nm, 1e-9, PEG_GP8_RATED_TORQUE_NM)) {
+    if (!positive_within(c->max_measured_torque_nm, PEG_GP8_RATED_TORQUE_NM)) {
         return "max_measured_torque_nm";
     }
     if (c->key_len != 0u && (c->key_len < PEG_KEY_MIN || c->key_len > PEG_KEY_MAX)) {
@@ -237,7 +258,42 @@ static peg_action answer(peg_core *core, const peg_command *cmd, peg_addr to, ui
     core->pending = *cmd;
     core->reply_to = to;
     core->reply_extra = extra;
+    core->reply_detail = 0;
     return act;
+}
+
+/* Apply a CONFIGURE's limits (0), or refuse them: the 1-based index of the first bad
+ * setting, nothing changed. */
+static unsigned configure(peg_core *core, const peg_command *cmd)
+{
+    peg_config next = core->cfg;
+    const char *bad;
+    unsigned i;
+    core->counts.configure++;
+    core->counts.modes[PEG_MODE_CONFIGURE]++;
+    next.max_force_n = cmd->wrench[0];
+    next.max_torque_nm = cmd->wrench[1];
+    next.max_force_rate_n_per_s = cmd->wrench[2];
+    next.max_torque_rate_nm_per_s = cmd->wrench[3];
+    next.workspace_xy_mm = cmd->wrench[4];
+    next.max_tilt_deg = cmd->wrench[5];
+    next.workspace_z_min_mm = cmd->start_pose[0];
+    next.workspace_z_max_mm = cmd->start_pose[1];
+    next.max_measured_force_n = cmd->start_pose[2];
+    next.max_measured_torque_nm = cmd->start_pose[3];
+    bad = peg_config_check(&next);
+    if (bad != NULL || cmd->start_pose[4] != 0.0 || cmd->start_pose[5] != 0.0) {
+        unsigned index = peg_config_field_index(bad);
+        core->counts.config_refused++;
+        return index != 0u ? index : PEG_CONFIG_FIELDS; /* unused slots set: the last index */
+    }
+    core->cfg = next;
+    for (i = 0; i < 6; i++) { /* lower limits act at once: the present reference towards zero */
+        double lim = (i < 3) ? next.max_force_n : next.max_torque_nm;
+        if (core->reference[i] > lim) core->reference[i] = lim;
+        if (core->reference[i] < -lim) core->reference[i] = -lim;
+    }
+    return 0;
 }
 
 peg_action peg_core_receive(peg_core *core, const uint8_t *data, size_t len, peg_addr from, uint64_t now_ns)
@@ -300,6 +356,15 @@ peg_action peg_core_receive(peg_core *core, const uint8_t *data, size_t len, peg
     } else if (!peg_seq_newer(cmd.seq, core->last_cmd_seq)) {
         n->old_seq++; /* duplicate, reordered or delayed */
         return PEG_DO_NOTHING;
+    } else if (cmd.mode == PEG_MODE_CONFIGURE) {
+        unsigned bad;
+        core->last_cmd_seq = cmd.seq;
+        core->last_cmd_ns = now_ns;
+        core->has_last_cmd = 1;
+        bad = configure(core, &cmd);
+        act = answer(core, &cmd, from, bad ? PEG_STATUS_CONFIG_REFUSED : 0u, PEG_DO_REPLY);
+        core->reply_detail = (uint8_t)bad;
+        return act;
     } else {
         core->last_cmd_seq = cmd.seq;
         act = apply(core, &cmd);
@@ -439,6 +504,7 @@ size_t peg_core_reply(peg_core *core, const peg_sensors *s, uint64_t now_ns, uin
     st.t_echo_ns = core->pending.t_send_ns;
     st.state = core->state;
     st.status = status_of(core) | core->reply_extra;
+    st.detail = core->reply_detail;
     st.period_us = core->cfg.period_us;
     st.session = core->session;
     st.time_ns = core->steps * (uint64_t)core->cfg.period_us * 1000u;

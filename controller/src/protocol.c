@@ -142,7 +142,7 @@ peg_decode_result peg_decode_command(const uint8_t *data, size_t len, peg_comman
     c.mode = data[24];
     flags = data[25];
     c.tagged = (uint8_t)(len == PEG_COMMAND_AUTH_SIZE);
-    if (c.mode < PEG_MODE_START_LINK || c.mode > PEG_MODE_STOP_LINK) {
+    if (c.mode < PEG_MODE_START_LINK || c.mode > PEG_MODE_CONFIGURE) {
         return PEG_ERR_VALUE;
     }
     if (flags != (c.tagged ? PEG_FLAG_AUTH : 0u)) {
@@ -175,6 +175,7 @@ peg_decode_result peg_decode_state(const uint8_t *data, size_t len, peg_state *o
     s.t_send_ns = get64(data + 16);
     s.t_echo_ns = get64(data + 24);
     s.state = data[32];
+    s.detail = data[33];
     s.status = get32(data + 36);
     s.period_us = get32(data + 40);
     s.session = get32(data + 44);
@@ -244,6 +245,7 @@ size_t peg_encode_state(const peg_state *st, uint8_t *out, size_t cap)
     put_header(out, PEG_TYPE_STATE, (uint16_t)PEG_STATE_SIZE, st->seq, st->echo_seq, st->t_send_ns);
     put64(out + 24, st->t_echo_ns);
     out[32] = st->state;
+    out[33] = st->detail;
     put32(out + 36, st->status);
     put32(out + 40, st->period_us);
     put32(out + 44, st->session);

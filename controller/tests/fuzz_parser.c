@@ -144,7 +144,7 @@ static size_t make_input(uint8_t *buf, size_t cap)
         uint8_t key[32];
         memset(&cmd, 0, sizeof cmd);
         cmd.seq = next32();
-        cmd.mode = (uint8_t)(1u + next32() % 6u);
+        cmd.mode = (uint8_t)(1u + next32() % 7u);
         for (i = 0; i < 6; i++) {
             cmd.wrench[i] = ((double)(int32_t)next32()) / 1e6;
             cmd.start_pose[i] = ((double)(int32_t)next32()) / 1e7;

@@ -472,6 +472,54 @@ static void test_config_maxima(void)
     CHECK(strcmp(peg_config_check(&cfg), "workspace_z_max_mm") == 0);
 }
 
+static void test_configure(void)
+{
+    peg_core c;
+    peg_config cfg;
+    peg_state st;
+    uint8_t p[256];
+    size_t n;
+    uint32_t seq;
+    uint64_t now = 100 * MS;
+    double w[6], pose[6];
+    peg_config_defaults(&cfg);
+    start_running(&c, &cfg, &seq, &now);
+    CHECK(c.reference[2] == -5.0);
+    /* lower limits: accepted, and the present reference is clamped at once */
+    w[0] = 2.0; w[1] = 1.0; w[2] = 100.0; w[3] = 10.0; w[4] = 20.0; w[5] = 5.0;
+    pose[0] = -10.0; pose[1] = 10.0; pose[2] = 30.0; pose[3] = 3.0; pose[4] = 0.0; pose[5] = 0.0;
+    n = command(p, seq++, PEG_MODE_CONFIGURE, w, pose, NULL, 0);
+    CHECK(feed(&c, p, n, PC, now + MS) == PEG_DO_REPLY);
+    reply_state(&st);
+    CHECK(!(st.status & PEG_STATUS_CONFIG_REFUSED) && st.detail == 0 && c.cfg.max_force_n == 2.0);
+    CHECK(c.reference[2] == -2.0 && c.cfg.workspace_z_max_mm == 10.0 && c.counts.configure == 1u);
+    /* a setting above its maximum: refused, named by index, nothing changed */
+    w[5] = 45.0; /* max_tilt_deg */
+    n = command(p, seq++, PEG_MODE_CONFIGURE, w, pose, NULL, 0);
+    feed(&c, p, n, PC, now + 2 * MS);
+    reply_state(&st);
+    CHECK((st.status & PEG_STATUS_CONFIG_REFUSED) && st.detail == 6u && c.cfg.max_tilt_deg == 5.0);
+    CHECK(strcmp(peg_config_fields[st.detail - 1], "max_tilt_deg") == 0 && c.counts.config_refused == 1u);
+    w[5] = 5.0;
+    pose[0] = -31.0; /* workspace_z_min_mm below its minimum */
+    n = command(p, seq++, PEG_MODE_CONFIGURE, w, pose, NULL, 0);
+    feed(&c, p, n, PC, now + 3 * MS);
+    reply_state(&st);
+    CHECK(st.detail == 7u);
+    pose[0] = -10.0;
+    pose[4] = 1.0; /* an unused slot set */
+    n = command(p, seq++, PEG_MODE_CONFIGURE, w, pose, NULL, 0);
+    feed(&c, p, n, PC, now + 4 * MS);
+    reply_state(&st);
+    CHECK((st.status & PEG_STATUS_CONFIG_REFUSED) && st.detail == PEG_CONFIG_FIELDS);
+    /* the next answer carries no detail */
+    n = command(p, seq++, PEG_MODE_HOLD, NULL, NULL, NULL, 0);
+    feed(&c, p, n, PC, now + 5 * MS);
+    reply_state(&st);
+    CHECK(st.detail == 0 && !(st.status & PEG_STATUS_CONFIG_REFUSED));
+    CHECK(peg_config_field_index("max_measured_torque_nm") == 10u && peg_config_field_index("period_us") == 0u);
+}
+
 static void test_units(void)
 {
     int bad = 0;
@@ -507,6 +555,7 @@ int main(int argc, char **argv)
     test_controller_stops();
     test_config_maxima();
     test_units();
+    test_configure();
     printf("%d checks, %d failed\n", peg_checks, peg_failures);
     return peg_failures == 0 ? 0 : 1;
 }

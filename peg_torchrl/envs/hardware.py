@@ -34,7 +34,7 @@ from peg_torchrl.envs.config import TaskConfig
 from peg_torchrl.envs.contract import EpisodeRules, depth_mm, raw_observation, seeded_rng, wrench_bounds
 from peg_torchrl.envs.factory import ENV_BOUNDS, TaskEnvConfig, build_task_env
 from peg_torchrl.envs.specs import make_specs
-from peg_torchrl.robot.config import LinkConfig, SafetyConfig
+from peg_torchrl.robot.config import ControllerLimits, LinkConfig, SafetyConfig
 from peg_torchrl.robot.link import ControllerLink, ControllerRefused, LinkLost
 from peg_torchrl.robot.protocol import ControllerState, Mode, State, Status
 from peg_torchrl.robot.safety import SafetyFilter, SafetyStop
@@ -61,12 +61,14 @@ class HardwareEnv(EnvBase):
 
     def __init__(self, config: TaskConfig, *, host: str = "127.0.0.1", port: int = 10040,
                  link: Optional[LinkConfig | dict] = None, safety: Optional[SafetyConfig | dict] = None,
-                 seed: Optional[int] = None, device: str = "cpu"):
+                 controller: Optional[ControllerLimits | dict] = None, seed: Optional[int] = None,
+                 device: str = "cpu"):
         super().__init__(device=device, batch_size=torch.Size([]))
         self.config = config
         dt = config.episode.control_timestep_s
         self.link = ControllerLink(host, port, dt, from_mapping(LinkConfig, link, "link"))
         self.safety = SafetyFilter(from_mapping(SafetyConfig, safety, "safety"), dt)
+        self.controller_limits = from_mapping(ControllerLimits, controller, "controller")
         self.safety.config.check_start_distribution(config.start.xy_range_mm, config.start.height_mm)
         self.wrench_mapping = WrenchMapping(config.actions, dt)
         self._discrete = config.actions.mode == "discrete"
@@ -127,6 +129,8 @@ class HardwareEnv(EnvBase):
     # --- EnvBase ------------------------------------------------------------------
     def _reset(self, tensordict: Optional[TensorDictBase] = None, **kwargs) -> TensorDictBase:
         self.link.start()  # (re)open: another env on this controller may have linked since
+        if self.controller_limits.configure:
+            self.link.configure(self.controller_limits.values())
         self.safety.reset()
         pose = self.config.start.draw(self._rng)
         self.wrench_mapping.reset(self._rng)
@@ -239,6 +243,7 @@ def make_hardware_env(
     port: int = 10040,
     link: Optional[LinkConfig | dict] = None,
     safety: Optional[SafetyConfig | dict] = None,
+    controller: Optional[ControllerLimits | dict] = None,
     num_envs: Optional[int] = None,
     **kwargs: Any,
 ) -> EnvBase:
@@ -248,9 +253,9 @@ def make_hardware_env(
     ``**kwargs`` are ``make_env``'s task and input arguments (``clearance_um``, ``task``,
     ``window``, ``eps``, ``history``, ``obs_keys``, ``transforms``, ``device`` and task
     field overrides); the task is the contract (:class:`TaskConfig`: a simulator field
-    such as ``friction`` is refused). ``link``/``safety`` are
-    :class:`LinkConfig`/:class:`SafetyConfig` or mappings. ``num_envs`` must be ``None``
-    or 1: there is one robot.
+    such as ``friction`` is refused). ``link``/``safety``/``controller`` are
+    :class:`LinkConfig`/:class:`SafetyConfig`/:class:`ControllerLimits` or mappings.
+    ``num_envs`` must be ``None`` or 1: there is one robot.
 
     Example (with ``peg-robot-emulator port=10040`` running)::
 
@@ -262,7 +267,8 @@ def make_hardware_env(
                          "one robot; train with episodes_per_iter=1 and parallel=false)")
 
     def make_raw(config: TaskConfig, device: str) -> HardwareEnv:
-        return HardwareEnv(config, host=host, port=port, link=link, safety=safety, seed=seed, device=device)
+        return HardwareEnv(config, host=host, port=port, link=link, safety=safety, controller=controller,
+                           seed=seed, device=device)
 
     return build_task_env(make_raw, TaskConfig, **kwargs)
 
@@ -272,6 +278,7 @@ def make_hardware_env(
 #: composition). ``conf/env/hardware.yaml`` points it at ``peg-robot-emulator`` on loopback.
 HardwareEnvConfig = signature_config(
     make_hardware_env, name="HardwareEnvConfig", path="peg_torchrl.envs.hardware.make_hardware_env",
-    fields=("host", "port", "link", "safety", "num_envs"), types={"link": LinkConfig, "safety": SafetyConfig},
+    fields=("host", "port", "link", "safety", "controller", "num_envs"),
+    types={"link": LinkConfig, "safety": SafetyConfig, "controller": ControllerLimits},
     bases=(TaskEnvConfig,),
     bounds={"num_envs": dict(ENV_BOUNDS["num_envs"], le=1, note="None or 1: one robot")})

@@ -40,6 +40,65 @@ GP8_RATED_FORCE_N = 78.45
 GP8_RATED_TORQUE_NM = 10.0
 
 
+#: The C controller's compile-time maxima (controller/include/peg/limits.h): no setting of a
+#: CONFIGURE may exceed them (z_min may not be below its minimum). A test keeps both equal.
+CONTROLLER_MAXIMA = {
+    "max_force_n": GP8_RATED_FORCE_N, "max_torque_nm": GP8_RATED_TORQUE_NM,
+    "max_force_rate_n_per_s": 5000.0, "max_torque_rate_nm_per_s": 100.0,
+    "workspace_xy_mm": 50.0, "max_tilt_deg": 10.0, "workspace_z_min_mm": -30.0, "workspace_z_max_mm": 50.0,
+    "max_measured_force_n": GP8_RATED_FORCE_N, "max_measured_torque_nm": GP8_RATED_TORQUE_NM,
+}
+
+
+def controller_limits_problem(values) -> Optional[tuple[str, str]]:
+    """``(field, expected)`` for the first setting of a CONFIGURE (a mapping of
+    :data:`~peg_torchrl.robot.protocol.CONFIG_FIELDS`) outside the controller's maxima, or
+    ``None``: the rule the C core's ``peg_config_check`` applies."""
+    m = CONTROLLER_MAXIMA
+    for name in ("max_force_n", "max_torque_nm", "max_force_rate_n_per_s", "max_torque_rate_nm_per_s",
+                 "workspace_xy_mm", "max_tilt_deg"):
+        v = values[name]
+        if not (math.isfinite(v) and 0 < v <= m[name]):
+            return name, f"in (0, {m[name]:g}]"
+    lo, hi = values["workspace_z_min_mm"], values["workspace_z_max_mm"]
+    if not (math.isfinite(lo) and m["workspace_z_min_mm"] <= lo <= m["workspace_z_max_mm"]):
+        return "workspace_z_min_mm", f"in [{m['workspace_z_min_mm']:g}, {m['workspace_z_max_mm']:g}]"
+    if not (math.isfinite(hi) and lo < hi <= m["workspace_z_max_mm"]):
+        return "workspace_z_max_mm", f"in ({lo:g}, {m['workspace_z_max_mm']:g}]"
+    for name in ("max_measured_force_n", "max_measured_torque_nm"):
+        v = values[name]
+        if not (math.isfinite(v) and 0 < v <= m[name]):
+            return name, f"in (0, {m[name]:g}]"
+    return None
+
+
+@dataclass
+class ControllerLimits:
+    """The controller's own limits, sent in a CONFIGURE after every START_LINK when
+    ``configure`` is true (``docs/protocol.md``; ``false``: the controller keeps its
+    compile-time settings). Forces N, torques N·m, rates per second, positions mm (hole
+    frame), angles deg. The controller refuses values above its compile-time maxima
+    (:data:`CONTROLLER_MAXIMA`); the PC then raises ``ControllerRefused`` naming the field.
+    They are the backstop behind the PC's tighter :class:`SafetyConfig`."""
+
+    configure: bool = False
+    max_force_n: float = GP8_RATED_FORCE_N
+    max_torque_nm: float = 5.0
+    max_force_rate_n_per_s: float = 5000.0
+    max_torque_rate_nm_per_s: float = 100.0
+    workspace_xy_mm: float = 50.0
+    max_tilt_deg: float = 10.0
+    workspace_z_min_mm: float = -30.0
+    workspace_z_max_mm: float = 50.0
+    max_measured_force_n: float = GP8_RATED_FORCE_N
+    max_measured_torque_nm: float = GP8_RATED_TORQUE_NM
+
+    def values(self) -> dict:
+        from peg_torchrl.robot.protocol import CONFIG_FIELDS
+
+        return {name: float(getattr(self, name)) for name in CONFIG_FIELDS}
+
+
 @dataclass
 class LinkConfig:
     """The PC end of the UDP link (:class:`~peg_torchrl.robot.link.ControllerLink`).

@@ -40,6 +40,7 @@ from peg_torchrl.robot.auth import load_key
 from peg_torchrl.robot.config import LinkConfig, check_host, check_port
 from peg_torchrl.robot.machine import cpu_steal_s
 from peg_torchrl.robot.protocol import (
+    CONFIG_FIELDS,
     RECEIVE_BUDGET,
     ZERO6,
     Command,
@@ -48,6 +49,7 @@ from peg_torchrl.robot.protocol import (
     PacketType,
     State,
     Status,
+    configure_command_values,
     decode,
     encode_command,
     next_seq,
@@ -381,6 +383,21 @@ class ControllerLink:
         for _ in range(self.config.stop_repeats):
             seq, _ = self._send(Mode.SAFE_STOP)
             self._stop_seqs.add(seq)
+
+    def configure(self, values) -> State:
+        """Send the controller's own limits (a mapping of
+        :data:`~peg_torchrl.robot.protocol.CONFIG_FIELDS`) in a CONFIGURE; raise
+        :class:`ControllerRefused` naming the setting it refused (above its compile-time
+        maxima)."""
+        wrench, start_pose = configure_command_values(values)
+        st = self.exchange(Mode.CONFIGURE, wrench, start_pose)
+        if st.status & Status.CONFIG_REFUSED:
+            name = CONFIG_FIELDS[st.detail - 1] if 1 <= st.detail <= len(CONFIG_FIELDS) else f"#{st.detail}"
+            value = values[name] if name in values else "?"
+            raise ControllerRefused(
+                f"the controller {self.host}:{self.port} refused the configuration: {name}={value!r} is "
+                "outside its compile-time maxima (controller/include/peg/limits.h; env.controller)")
+        return st
 
     @property
     def last_good_ns(self) -> Optional[int]:

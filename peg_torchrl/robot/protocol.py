@@ -38,9 +38,9 @@ VERSION = 1
 HEADER = struct.Struct("<4sBBHIIQ")
 #: Command body: mode u8, flags u8, 2 reserved bytes, reserved u32, wrench 6 f64, start pose 6 f64.
 COMMAND_BODY = struct.Struct("<BB2xI6d6d")
-#: State body: t_echo_ns u64, state u8, 3 reserved, status u32, period_us u32, session u32,
+#: State body: t_echo_ns u64, state u8, detail u8, 2 reserved, status u32, period_us u32, session u32,
 #: time_ns u64, pose 6 f64, measured wrench 6 f64, applied wrench 6 f64, penetration_um f64.
-STATE_BODY = struct.Struct("<QB3xIIIQ6d6d6dd")
+STATE_BODY = struct.Struct("<QBB2xIIIQ6d6d6dd")
 CRC = struct.Struct("<I")
 
 COMMAND_SIZE = HEADER.size + COMMAND_BODY.size + CRC.size
@@ -90,6 +90,7 @@ class Mode(enum.IntEnum):
     HOLD = 4  #: hold the current position with zero commanded wrench
     SAFE_STOP = 5  #: hold, zero wrench, and latch: RUN is refused until RESET/START_LINK
     STOP_LINK = 6  #: close the link: hold and forget the PC
+    CONFIGURE = 7  #: set the controller's own limits (:data:`CONFIG_FIELDS`), within its maxima
 
 
 class ControllerState(enum.IntEnum):
@@ -118,6 +119,27 @@ class Status(enum.IntFlag):
     REFUSED = 64  #: this START_LINK was refused: a live session belongs to another sender
     AUTH_REQUIRED = 128  #: the controller takes only authenticated commands (a key is configured)
     AUTH_FAILED = 256  #: this START_LINK was refused: its authentication tag was missing or wrong
+    CONFIG_REFUSED = 512  #: this CONFIGURE was refused: ``detail`` names the first bad setting
+
+
+#: The settings a CONFIGURE carries, in order: the command's wrench slots 0-5, then its
+#: start-pose slots 0-3 (slots 4 and 5 are 0). A refusal's ``detail`` is the 1-based index
+#: of the first bad one.
+CONFIG_FIELDS = ("max_force_n", "max_torque_nm", "max_force_rate_n_per_s", "max_torque_rate_nm_per_s",
+                 "workspace_xy_mm", "max_tilt_deg", "workspace_z_min_mm", "workspace_z_max_mm",
+                 "max_measured_force_n", "max_measured_torque_nm")
+
+
+def configure_command_values(values) -> tuple[tuple, tuple]:
+    """The (wrench, start_pose) slots of a CONFIGURE carrying ``values`` (a mapping of
+    :data:`CONFIG_FIELDS`)."""
+    v = [float(values[name]) for name in CONFIG_FIELDS]
+    return tuple(v[:6]), (*v[6:10], 0.0, 0.0)
+
+
+def config_values(cmd: Command) -> dict:
+    """The settings a CONFIGURE command carries, by name."""
+    return dict(zip(CONFIG_FIELDS, (*cmd.wrench, *cmd.start_pose[:4])))
 
 
 class PacketError(ValueError):
@@ -166,7 +188,9 @@ class State:
     ``applied_wrench`` the wrench the controller applied over the last period (zero while
     holding), ``time_ns`` controller time since the last RESET (ns), ``period_us`` its
     control period (µs), ``t_echo_ns`` the answered command's ``t_send_ns``, ``session`` the
-    number the controller picked when it accepted the last START_LINK (0: none yet).
+    number the controller picked when it accepted the last START_LINK (0: none yet),
+    ``detail`` the 1-based index in :data:`CONFIG_FIELDS` of the setting a refused CONFIGURE
+    got wrong (0 otherwise).
     ``penetration_um`` is a simulation diagnostic (µm); a real controller sends 0.
     """
 
@@ -183,6 +207,7 @@ class State:
     t_echo_ns: int = 0
     penetration_um: float = 0.0
     session: int = 0
+    detail: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "state", ControllerState(self.state))
@@ -213,8 +238,8 @@ def encode_command(cmd: Command, key: Optional[bytes] = None, session: int = 0) 
 def encode_state(st: State) -> bytes:
     """The 212 bytes of ``st``."""
     head = _header(PacketType.STATE, STATE_SIZE, st.seq, st.echo_seq, st.t_send_ns)
-    body = STATE_BODY.pack(st.t_echo_ns, int(st.state), int(st.status), st.period_us, st.session, st.time_ns,
-                           *st.pose, *st.wrench, *st.applied_wrench, st.penetration_um)
+    body = STATE_BODY.pack(st.t_echo_ns, int(st.state), st.detail, int(st.status), st.period_us, st.session,
+                           st.time_ns, *st.pose, *st.wrench, *st.applied_wrench, st.penetration_um)
     return _seal(head + body)
 
 
@@ -263,13 +288,13 @@ def decode(data: bytes, expect: PacketType | None = None) -> Command | State:
             _finite("wrench/start_pose", values)
             return Command(seq, Mode(mode), tuple(values[:6]), tuple(values[6:]), t_send_ns, tagged)
         body = STATE_BODY.unpack_from(data, HEADER.size)
-        t_echo, state, status, period_us, session, time_ns, *values = body
+        t_echo, state, detail, status, period_us, session, time_ns, *values = body
         _finite("pose/wrench", values)
         if status & ~int(_ALL_STATUS):
             raise ValueError(f"status flags {status:#x} are invalid: expected bits of {int(_ALL_STATUS):#x}")
         return State(seq, echo_seq, ControllerState(state), Status(status), tuple(values[:6]),
                      tuple(values[6:12]), tuple(values[12:18]), period_us, time_ns, t_send_ns, t_echo,
-                     values[18], session)
+                     values[18], session, detail)
     except ValueError as e:  # unknown mode/state, non-finite numbers, bad flags
         raise PacketError("value", str(e)) from None
 

@@ -59,9 +59,9 @@ typedef enum { PEG_DO_NOTHING = 0, PEG_DO_REPLY, PEG_DO_MOVE, PEG_DO_RUN } peg_a
 typedef struct {
     uint32_t received, replies, foreign, foreign_safe_stop, not_linked, old_seq, start_link,
         start_link_refused, auth_failed, run_refused, reset_refused, refused_estop, limit_hit,
-        rate_limited, watchdog_trips, faults, session_timeouts;
+        rate_limited, watchdog_trips, faults, session_timeouts, configure, config_refused;
     uint32_t malformed[PEG_DECODE_REASONS];
-    uint32_t modes[PEG_MODE_STOP_LINK + 1];
+    uint32_t modes[PEG_MODE_CONFIGURE + 1];
 } peg_counters;
 
 typedef struct {
@@ -83,6 +83,7 @@ typedef struct {
     peg_command pending;
     peg_addr reply_to;
     uint32_t reply_extra;
+    uint8_t reply_detail;
     peg_counters counts;
     uint32_t (*random32)(void *ctx);  /* session numbers */
     void *random_ctx;
@@ -108,6 +109,11 @@ void peg_core_move_done(peg_core *core);
 void peg_core_period_done(peg_core *core, const peg_sensors *s);
 /* The STATE answering the pending command, into out[0..cap); returns its size (212) or 0. */
 size_t peg_core_reply(peg_core *core, const peg_sensors *s, uint64_t now_ns, uint8_t *out, size_t cap);
+/* The settings a CONFIGURE carries, in order (its wrench slots 0-5, then start-pose slots 0-3). */
+#define PEG_CONFIG_FIELDS 10
+extern const char *const peg_config_fields[PEG_CONFIG_FIELDS];
+/* The 1-based index in peg_config_fields of a setting named by peg_config_check; 0 if none. */
+unsigned peg_config_field_index(const char *name);
 /* Why a tip pose lies outside the guarded box (a static string), or NULL inside it. */
 const char *peg_core_outside_box(const peg_config *c, const double pose[6]);
 

@@ -32,7 +32,8 @@ enum peg_mode {
     PEG_MODE_RUN = 3,
     PEG_MODE_HOLD = 4,
     PEG_MODE_SAFE_STOP = 5,
-    PEG_MODE_STOP_LINK = 6
+    PEG_MODE_STOP_LINK = 6,
+    PEG_MODE_CONFIGURE = 7
 };
 
 enum peg_controller_state {
@@ -55,9 +56,10 @@ enum peg_status_flag {
     PEG_STATUS_SAFE_STOPPED = 32u,
     PEG_STATUS_REFUSED = 64u,
     PEG_STATUS_AUTH_REQUIRED = 128u,
-    PEG_STATUS_AUTH_FAILED = 256u
+    PEG_STATUS_AUTH_FAILED = 256u,
+    PEG_STATUS_CONFIG_REFUSED = 512u
 };
-#define PEG_STATUS_ALL 0x1FFu
+#define PEG_STATUS_ALL 0x3FFu
 
 /* Why a datagram was dropped: the reasons of peg_torchrl.robot.protocol.REASONS, in order. */
 typedef enum {
@@ -90,6 +92,7 @@ typedef struct {
     uint64_t t_send_ns;
     uint64_t t_echo_ns;
     uint8_t state;
+    uint8_t detail;  /* with CONFIG_REFUSED: the 1-based index of the refused setting */
     uint32_t status;
     uint32_t period_us;
     uint32_t session;
