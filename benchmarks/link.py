@@ -78,6 +78,7 @@ LIMIT_N = 8.0
 SECTIONS = ("rtt", "idle", "loss", "cut", "fuzz", "flood-pc", "flood-controller", "hijack", "slow", "wrap",
             "busy")
 TARGET_STOP_MS = 31.0  # 3 periods + 1 ms
+ATTACK_SPIN = [LinkConfig.reply_spin_s]  # link.reply_spin_s of the attack cases (--reply-spin)
 START = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 PUSH = (0.0, 0.0, -5.0, 0.0, 0.0, 0.0)
 
@@ -208,7 +209,7 @@ def flood_at_pc(trials: int) -> dict:
     port = int(line.split()[1])
     samples, junk = [], 0
     try:
-        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True))
+        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True, reply_spin_s=ATTACK_SPIN[0]))
         with link:
             for _ in range(trials):
                 link.start()
@@ -243,7 +244,7 @@ def flood_at_controller(trials: int) -> dict:
     lost, unreachable, pc_stops = 0, 0, []
     try:
         time.sleep(0.2)
-        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True))
+        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True, reply_spin_s=ATTACK_SPIN[0]))
         with link:
             for _ in range(trials):
                 try:
@@ -277,7 +278,7 @@ def hijack(trials: int, seed: int) -> dict:
     raw.bind(("127.0.0.1", 0))
     raw.settimeout(0.2)
     try:
-        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True))
+        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True, reply_spin_s=ATTACK_SPIN[0]))
         with link:
             for k in range(trials):
                 try:
@@ -603,7 +604,7 @@ def main() -> None:
     ap.add_argument("--idle-gaps", type=float, nargs="*", default=[0.05, 0.2, 1.0],
                     help="idle gaps (s) before the first-command round trips")
     ap.add_argument("--reply-spin", type=float, default=LinkConfig.reply_spin_s,
-                    help="link.reply_spin_s of the round-trip measurement (0: sleep in select)")
+                    help="link.reply_spin_s of the round-trip and attack cases (0: sleep in select)")
     ap.add_argument("--idle-samples", type=int, default=10, help="round trips per idle gap")
     ap.add_argument("--stall-probe", type=float, default=20.0, help="seconds of 1 ms sleeps (stall probe)")
     ap.add_argument("--backend", choices=("python", "both"), default="python",
@@ -615,6 +616,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args()
     only = set(args.only)
+    ATTACK_SPIN[0] = args.reply_spin
     if args.rt_priority is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
@@ -624,7 +626,8 @@ def main() -> None:
     torch.set_num_threads(1)
     # every clamp and stop is counted in the figures below; keep the console to the figures
     logging.getLogger("peg_torchrl.hardware").setLevel(logging.CRITICAL)
-    results = {"load_average": os.getloadavg(), "cpus": os.cpu_count(), "rt_priority": args.rt_priority}
+    results = {"load_average": os.getloadavg(), "cpus": os.cpu_count(), "rt_priority": args.rt_priority,
+               "reply_spin_s": args.reply_spin}
     steal0, t0 = cpu_steal_s(), time.monotonic()
     if only & {"rtt", "idle", "loss", "cut", "fuzz"}:
         shared(args, only, results)
