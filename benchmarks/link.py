@@ -607,9 +607,9 @@ def main() -> None:
                     help="link.reply_spin_s of the round-trip and attack cases (0: sleep in select)")
     ap.add_argument("--idle-samples", type=int, default=10, help="round trips per idle gap")
     ap.add_argument("--stall-probe", type=float, default=20.0, help="seconds of 1 ms sleeps (stall probe)")
-    ap.add_argument("--backend", choices=("python", "both"), default="python",
-                    help="both: the round trip also against the compiled C controller (backend=c), "
-                         "in this run")
+    ap.add_argument("--backend", choices=("python", "c", "both"), default="python",
+                    help="c or both: the round trip and the busy case also against the compiled C "
+                         "controller (backend=c), beside the Python emulator, in this run")
     ap.add_argument("--rt-priority", type=int, default=None,
                     help="run this process (the PC's link) under SCHED_FIFO at this priority (1-99; needs "
                          "CAP_SYS_NICE)")
@@ -666,7 +666,7 @@ def main() -> None:
               flush=True)
     if "busy" in only:
         results["busy"] = []
-        for backend in ("python", "c") if args.backend == "both" else ("python",):
+        for backend in ("python", "c") if args.backend in ("c", "both") else ("python",):
             for busy in args.busy:
                 r = busy_machine(args.busy_episodes, args.seed, busy, backend)
                 results["busy"].append(r)
@@ -731,7 +731,7 @@ def shared(args, only: set, results: dict) -> None:
             results["fuzz"] = fuzz(port, args.fuzz, args.seed)
     finally:
         results["emulator"] = e = stop_emulator(proc)
-    if "rtt" in only and args.backend == "both":
+    if "rtt" in only and args.backend in ("c", "both"):
         proc_c, port_c = start_emulator("backend=c")
         try:
             results["round_trip_c"] = rtt = round_trip(port_c, args.rtt, args.reply_spin)

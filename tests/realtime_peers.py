@@ -5,7 +5,7 @@ test times, and a late reply would be the test's own doing.
 - :func:`emulator_process`: ``peg-robot-emulator`` (its stderr log says when its watchdog
   tripped and after how long).
 - :func:`fake_controller_process`: answers every command with a RUNNING state, at once or
-  late in the period.
+  late in the period, or falls silent after a number of answers.
 - :func:`proxy_process`: a :class:`~peg_torchrl.robot.FaultProxy` that cuts and restores
   the link on command (``cut()`` returns the proxy's ``time.monotonic_ns()`` of the cut:
   CLOCK_MONOTONIC is one clock for every process of the machine).
@@ -28,8 +28,9 @@ BIN = Path(sys.executable).parent
 
 _FAKE_CONTROLLER = """
 import socket, sys, time
-from peg_torchrl.robot.protocol import ControllerState, PacketError, PacketType, State, decode, encode_state
-delay_s = float(sys.argv[1])
+from peg_torchrl.robot.protocol import (ControllerState, Mode, PacketError, PacketType, State, decode,
+                                       encode_state)
+delay_s, silent_after = float(sys.argv[1]), int(sys.argv[2])
 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 sock.bind(("127.0.0.1", 0))
 print("port", sock.getsockname()[1], flush=True)
@@ -41,6 +42,10 @@ while True:
         cmd = decode(data, expect=PacketType.COMMAND)
     except PacketError:
         continue
+    if cmd.mode == Mode.SAFE_STOP:
+        print("safe_stop", time.monotonic_ns(), flush=True)
+    if silent_after and seq >= silent_after:
+        continue  # gone silent: reads, never answers
     seq += 1
     while time.monotonic() - received < delay_s:  # answer late in the period, as the spec allows
         pass
@@ -120,9 +125,12 @@ def emulator_process(*overrides: str):
                  re.compile(r"listening on 127\.0\.0\.1:(\d+)"))
 
 
-def fake_controller_process(delay_s: float = 0.0):
-    """Answers every command with a RUNNING state, ``delay_s`` after it arrived."""
-    return _peer([sys.executable, "-c", _FAKE_CONTROLLER, str(delay_s)], re.compile(r"^port (\d+)"))
+def fake_controller_process(delay_s: float = 0.0, silent_after: int = 0):
+    """Answers every command with a RUNNING state, ``delay_s`` after it arrived; with
+    ``silent_after``, it answers that many and then none (it prints ``safe_stop <ns>`` for
+    each SAFE_STOP it receives, answered or not)."""
+    return _peer([sys.executable, "-c", _FAKE_CONTROLLER, str(delay_s), str(silent_after)],
+                 re.compile(r"^port (\d+)"))
 
 
 def proxy_process(upstream_port: int):

@@ -164,21 +164,22 @@ def test_fuzzed_replies_never_crash_the_link():
 
 @pytest.mark.realtime
 def test_watchdog_sends_safe_stop_and_raises_link_lost():
-    with FakeController() as ctl, ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
+    # the controller in its own process, silent after START_LINK and 5 RUNs: the time from
+    # its last answer to the PC's safe-stop is the link's watchdog, not thread scheduling
+    with fake_controller_process(silent_after=6) as ctl, \
+            ControllerLink("127.0.0.1", ctl.port, 0.01, REALTIME) as link:
         link.start()
         for _ in range(5):
             link.exchange(Mode.RUN)
-        ctl.silent.set()
-        cut = time.monotonic_ns()
         lost = r"no valid reply for .* ms \(watchdog 3 periods of 10 ms\); safe-stop"
         with pytest.raises(LinkLost, match=lost):
             for _ in range(100):
                 link.exchange(Mode.RUN)
-        elapsed_ms = (link.lost_at_ns - cut) / 1e6
-        assert 15.0 <= elapsed_ms <= 45.0, elapsed_ms
+        silent_ms = (link.lost_at_ns - link.last_good_ns) / 1e6
+        assert 30.0 <= silent_ms <= 45.0, silent_ms  # never early; 30 ms watchdog + scheduling slack
         time.sleep(0.05)
-        stops = [c for _, c in ctl.commands if c.mode == Mode.SAFE_STOP]
-        assert len(stops) == 3 and link.stats.safe_stops == 1
+        assert link.stats.safe_stops == 1
+    assert ctl.stdout.count("safe_stop") == 3  # stop_repeats copies reached the controller
 
 
 @pytest.mark.parametrize("stolen_s", [0.0, 0.12])
