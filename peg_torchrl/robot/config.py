@@ -118,6 +118,10 @@ class LinkConfig:
     machine (loopback p99 round trip 0.76–0.82 ms polling vs 1.00–1.08 ms sleeping, side
     by side in ``docs/hardware.md``); it costs CPU up to the round trip each period.
     0 always sleeps.
+    ``hold_periods`` (real time only): RUN commands go through the link's own thread, which
+    keeps the 100 Hz schedule when the caller (the policy, the env's transforms) is late: it
+    repeats the last RUN wrench for up to this many periods, then lets the controller's
+    watchdog hold the robot. 0 (the default): the caller's step sends each command.
     ``auth_key_file``: a file holding the pre-shared key that authenticates every command
     (``docs/protocol.md``, "Authentication"; :mod:`peg_torchrl.robot.auth`), for a link that
     crosses a shared network; the controller must hold the same key. ``None``: commands
@@ -136,6 +140,8 @@ class LinkConfig:
     rtt_window: int = bounded(100_000, ge=1, integer=True, unit="round-trip samples")
     reply_spin_s: float = bounded(0.002, ge=0, unit="s", note="0: no polling")
     auth_key_file: Optional[str] = None
+    hold_periods: int = bounded(0, ge=0, le=50, integer=True, unit="control periods",
+                                note="0: no hold-on thread")
 
     def __post_init__(self) -> None:
         check_host("link.bind_host", self.bind_host)

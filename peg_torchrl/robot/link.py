@@ -31,6 +31,8 @@ import logging
 import select
 import socket
 import statistics
+import sys
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -110,6 +112,7 @@ class LinkStats:
     overruns: int = 0  #: real-time sends over a period late (after a gap under 5 periods)
     safe_stops: int = 0
     links_lost: int = 0
+    repeats: int = 0  #: RUN commands the link's thread repeated while the caller was late
     rtt_ns: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
     lateness_ns: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
     interval_ns: collections.deque = field(default_factory=lambda: collections.deque(maxlen=100_000))
@@ -128,6 +131,7 @@ class LinkStats:
             "stale": self.stale, "duplicate": self.duplicate, "out_of_order": self.out_of_order,
             "stop_acks": self.stop_acks, "malformed": dict(self.malformed), "send_errors": self.send_errors,
             "overruns": self.overruns, "safe_stops": self.safe_stops, "links_lost": self.links_lost,
+            "repeats": self.repeats,
             "rtt_us_p50": _percentile(rtt, 50), "rtt_us_p99": _percentile(rtt, 99),
             "rtt_us_max": max(rtt) if rtt else None,
             "lateness_us_p99": _percentile(late, 99),
@@ -175,6 +179,19 @@ class ControllerLink:
         self._next_tick_ns: Optional[int] = None
         self._last_send_ns: Optional[int] = None
         self._stop_seqs: set[int] = set()
+        # the hold-on thread (hold_periods > 0): one lock for the socket, one condition for
+        # the requests between the caller and the thread
+        self._lock = threading.RLock()
+        self._cv = threading.Condition()
+        self._pump: Optional[threading.Thread] = None
+        self._pump_stop = False
+        self._request: Optional[tuple] = None
+        self._reply: Optional[State] = None
+        self._error: Optional[Exception] = None
+        self._pending_error: Optional[Exception] = None
+        self._armed = False
+        self._repeats = 0
+        self._last_run = ZERO6
         self._steal_mark: tuple[int, Optional[float]] = (time.monotonic_ns(), cpu_steal_s())
 
     # --- socket --------------------------------------------------------------------
@@ -199,6 +216,7 @@ class ControllerLink:
 
     def close(self) -> None:
         """Send STOP_LINK (once, without waiting) and close the socket."""
+        self._stop_pump()
         if self.sock is None:
             return
         if self.started:
@@ -314,7 +332,96 @@ class ControllerLink:
     # --- public API ----------------------------------------------------------------
     def exchange(self, mode: Mode, wrench=ZERO6, start_pose=ZERO6) -> State:
         """Send ``mode`` (with ``wrench`` N/N·m, ``start_pose`` mm/deg) until its reply
-        comes; raise :class:`LinkLost` after the watchdog time without a valid reply."""
+        comes; raise :class:`LinkLost` after the watchdog time without a valid reply.
+
+        In real time with ``hold_periods`` > 0, RUN commands go through the link's own
+        thread, which keeps the 100 Hz schedule while the caller is late: it repeats the
+        last RUN wrench for up to ``hold_periods`` periods (``stats.repeats``), then sends
+        nothing, and the controller's watchdog holds the robot."""
+        self._raise_pending()
+        if self.config.realtime and self.config.hold_periods and mode == Mode.RUN:
+            return self._pumped_run(tuple(float(v) for v in wrench))
+        self._disarm()
+        with self._lock:
+            return self._exchange(mode, wrench, start_pose)
+
+    # --- the hold-on thread (hold_periods > 0, real time) ---------------------------------
+    def _raise_pending(self) -> None:
+        with self._cv:
+            error, self._pending_error = self._pending_error, None
+        if error is not None:
+            raise error
+
+    def _disarm(self) -> None:
+        with self._cv:
+            self._armed = False
+
+    def _pumped_run(self, wrench: tuple) -> State:
+        if self._pump is None or not self._pump.is_alive():
+            # the thread must get the interpreter within a fraction of a period of its tick
+            sys.setswitchinterval(min(sys.getswitchinterval(), 0.001))
+            self._pump_stop = False
+            self._pump = threading.Thread(target=self._pump_loop, name="peg-link", daemon=True)
+            self._pump.start()
+        with self._cv:
+            self._request, self._reply, self._error = wrench, None, None
+            self._cv.notify_all()
+            while self._reply is None and self._error is None:
+                self._cv.wait()
+            reply, error = self._reply, self._error
+            self._reply = self._error = None
+        if error is not None:
+            raise error
+        return reply
+
+    def _pump_loop(self) -> None:
+        """Serve RUN requests at the schedule's ticks; between them repeat the last RUN
+        wrench, at most ``hold_periods`` times in a row, while armed (an episode runs)."""
+        hold = self.config.hold_periods
+        while not self._pump_stop:
+            with self._cv:
+                if self._request is None and not (self._armed and self._repeats < hold):
+                    self._cv.wait(timeout=self.period_s)
+                    continue
+                own = self._request is not None
+            with self._lock:
+                with self._cv:  # re-checked under the lock: a HOLD may have disarmed it meanwhile
+                    if own:
+                        wrench, self._request, self._repeats = self._request, None, 0
+                    elif self._armed and self._repeats < hold and self._request is None:
+                        wrench = self._last_run
+                        self._repeats += 1
+                    else:
+                        continue
+                try:
+                    st = self._exchange(Mode.RUN, wrench)
+                except LinkError as e:
+                    with self._cv:
+                        self._armed = False
+                        if own:
+                            self._error = e
+                        else:
+                            self._pending_error = e  # raised at the caller's next command
+                        self._cv.notify_all()
+                    continue
+            with self._cv:
+                self._armed, self._last_run = True, wrench
+                if own:
+                    self._reply = st
+                    self._cv.notify_all()
+                else:
+                    self.stats.repeats += 1
+
+    def _stop_pump(self) -> None:
+        self._pump_stop = True
+        with self._cv:
+            self._armed = False
+            self._cv.notify_all()
+        if self._pump is not None and self._pump is not threading.current_thread():
+            self._pump.join(timeout=1.0)
+        self._pump = None
+
+    def _exchange(self, mode: Mode, wrench=ZERO6, start_pose=ZERO6) -> State:
         if self.sock is None:
             raise LinkError("the link is not open: call open() first")
         first_ns = None
@@ -376,6 +483,7 @@ class ControllerLink:
 
     def safe_stop(self) -> None:
         """Send SAFE_STOP ``stop_repeats`` times without waiting for replies."""
+        self._disarm()
         if self.sock is None:
             return
         self.stats.safe_stops += 1
@@ -430,6 +538,11 @@ class ControllerLink:
         """Open the link (START_LINK, resent every period) and check the controller's
         control period. Raises :class:`ControllerUnreachable` if no reply comes within
         ``connect_timeout_s``, :class:`ControllerRefused` on a mismatched period."""
+        self._disarm()
+        with self._lock:
+            return self._start()
+
+    def _start(self) -> State:
         self.open()
         self._last_reply_seq = -1
         self._session = 0

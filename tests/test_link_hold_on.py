@@ -1,0 +1,62 @@
+"""The link's hold-on thread (env.link.hold_periods, real time): a caller late by more than
+the controller's watchdog time keeps the robot running on its last wrench, for a bounded
+number of periods; a caller that stalls longer is stopped by the controller's watchdog. The
+controller runs in its own process (peg-robot-emulator), so the times are the link's."""
+
+import time
+
+import pytest
+import torch
+from realtime_peers import counters, emulator_process
+
+from peg_torchrl.envs import ScriptedExpert
+from peg_torchrl.envs.config import TaskConfig
+from peg_torchrl.envs.hardware import make_hardware_env
+from peg_torchrl.robot import LinkConfig, LinkLost
+
+torch.set_num_threads(1)
+TASK = TaskConfig.from_overrides(clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5)
+EMULATOR_TASK = ("clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5")
+
+
+def late_steps(port, link, late_s, steps=8):
+    """Reset, then ``steps`` steps with the caller ``late_s`` late before each."""
+    env = make_hardware_env(0, host="127.0.0.1", port=port, task=TASK, link=link)
+    try:
+        policy = ScriptedExpert(seed=0).as_module()
+        td = env.reset()
+        for _ in range(steps):
+            time.sleep(late_s)
+            td = env.step(policy(td))["next"]
+        return env.base_env.link.stats.summary()
+    finally:
+        env.close()
+
+
+@pytest.mark.realtime
+def test_a_late_caller_keeps_the_robot_running_with_the_hold_on_thread():
+    with emulator_process(*EMULATOR_TASK) as emu:
+        # without it: 45 ms between commands trips the controller's 30 ms watchdog
+        with pytest.raises(LinkLost, match="controller's watchdog tripped"):
+            late_steps(emu.port, {"realtime": True}, 0.045)
+        stats = late_steps(emu.port, {"realtime": True, "hold_periods": 10}, 0.045)
+        assert stats["links_lost"] == 0 and stats["repeats"] >= 8 * 3  # about 4 repeats per late step
+    c = counters(emu.stdout)
+    assert c["watchdog_trips"] == 1 and c["run"] >= 8 + 8 * 3
+
+
+@pytest.mark.realtime
+def test_a_caller_stalled_beyond_hold_periods_is_stopped_by_the_controllers_watchdog():
+    with emulator_process(*EMULATOR_TASK) as emu:
+        with pytest.raises(LinkLost, match="controller's watchdog tripped"):
+            late_steps(emu.port, {"realtime": True, "hold_periods": 3}, 0.12, steps=3)
+    c = counters(emu.stdout)
+    assert c["watchdog_trips"] == 1
+
+
+def test_hold_periods_is_bounded_and_off_by_default():
+    assert LinkConfig().hold_periods == 0
+    with pytest.raises(ValueError, match="link.hold_periods=51 is invalid"):
+        LinkConfig(hold_periods=51)
+    with pytest.raises(ValueError, match="link.hold_periods=-1 is invalid"):
+        LinkConfig(hold_periods=-1)
