@@ -38,6 +38,7 @@ process), in real time (100 Hz, the 30 ms watchdog):
     python benchmarks/link.py --only flood-pc flood-controller hijack slow wrap   # the attacks
     python benchmarks/link.py --only rtt --backend both   # round trip: Python emulator and C controller
     python benchmarks/link.py --only busy --backend both  # links lost with 0, 1, 2 busy processes
+    python benchmarks/link.py --only late                 # a slow caller, with and without hold_periods
 
 Task: 50 µm clearance, 3 mm deep hole, 2.5 s episodes (the scripted expert inserts in
 about 1.2 s); safety limit 8 N downward against the 10 N push, so the clamp is active.
@@ -76,7 +77,7 @@ LIMIT_N = 8.0
 
 
 SECTIONS = ("rtt", "idle", "loss", "cut", "fuzz", "flood-pc", "flood-controller", "hijack", "slow", "wrap",
-            "busy")
+            "busy", "late")
 TARGET_STOP_MS = 31.0  # 3 periods + 1 ms
 ATTACK_SPIN = [LinkConfig.reply_spin_s]  # link.reply_spin_s of the attack cases (--reply-spin)
 START = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
@@ -386,6 +387,37 @@ def busy_machine(n_episodes: int, seed: int, busy: int, backend: str) -> dict:
             "successes": success, "link_lost": lost, "missed": s["missed"], "rtt_us_p99": s["rtt_us_p99"]}
 
 
+def late_caller(n_episodes: int, seed: int, late_s: float, hold_periods: int) -> dict:
+    """Episodes of the scripted expert in real time with the caller ``late_s`` late before
+    each step (a slow policy), with the link's hold-on thread (``hold_periods``) or without."""
+    emu, port = start_emulator()
+    lost = completed = success = 0
+    try:
+        env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK,
+                                link={"realtime": True, "hold_periods": hold_periods})
+        policy = ScriptedExpert(seed=seed).as_module()
+        for _ in range(n_episodes):
+            try:
+                td = env.reset()
+                while True:
+                    time.sleep(late_s)
+                    td = env.step(policy(td))
+                    if bool(td["next", "done"]):
+                        completed += 1
+                        success += bool(td["next", "terminated"])
+                        break
+                    td = td["next"]
+            except LinkLost:
+                lost += 1
+                time.sleep(0.05)
+        s = env.base_env.link.stats.summary()
+        env.close()
+    finally:
+        stop_emulator(emu)
+    return {"late_s": late_s, "hold_periods": hold_periods, "episodes": n_episodes, "completed": completed,
+            "successes": success, "link_lost": lost, "repeats": s["repeats"]}
+
+
 def sequence_wrap(steps: int = 40) -> dict:
     """Both counters a few packets before 2³² − 1, ``steps`` RUNs through the wrap, then
     silence (in-process emulator, lock-step: this case is about the numbers)."""
@@ -600,6 +632,9 @@ def main() -> None:
     ap.add_argument("--slow-episodes", type=int, default=20, help="episodes against the 9 ms controller")
     ap.add_argument("--busy", type=int, nargs="+", default=[0, 1, 2], help="busy processes beside the link")
     ap.add_argument("--busy-episodes", type=int, default=20, help="episodes per busy level")
+    ap.add_argument("--late-ms", type=float, nargs="+", default=[15.0, 45.0], help="caller lateness per step")
+    ap.add_argument("--late-episodes", type=int, default=5, help="episodes per lateness and hold setting")
+    ap.add_argument("--hold-periods", type=int, default=10, help="link.hold_periods of the late case")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--idle-gaps", type=float, nargs="*", default=[0.05, 0.2, 1.0],
                     help="idle gaps (s) before the first-command round trips")
@@ -673,6 +708,16 @@ def main() -> None:
                 print(f"{busy} busy process(es), {backend} controller: {r['completed']}/{r['episodes']} "
                       f"episodes completed ({r['successes']} inserted), {r['link_lost']} links lost, "
                       f"{r['missed']} replies missed, round trip p99 {r['rtt_us_p99']:.0f} us", flush=True)
+    if "late" in only:
+        results["late"] = []
+        for late_ms in args.late_ms:
+            for hold in (0, args.hold_periods):
+                r = late_caller(args.late_episodes, args.seed, late_ms / 1e3, hold)
+                results["late"].append(r)
+                print(f"caller {late_ms:g} ms late per step, hold_periods={hold}: "
+                      f"{r['completed']}/{r['episodes']} episodes completed ({r['successes']} inserted), "
+                      f"{r['link_lost']} links lost, "
+                      f"{r['repeats']} RUNs repeated by the link's thread", flush=True)
     steal1 = cpu_steal_s()
     if steal0 is not None and steal1 is not None:
         wall = time.monotonic() - t0
