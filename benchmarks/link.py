@@ -352,6 +352,7 @@ def slow_controller(n_episodes: int, seed: int, delay_s: float = 0.009) -> dict:
 
 
 _BUSY = "while True:\n    pass\n"
+BUSY_HOLD = [0]  # link.hold_periods of the busy case (--busy-hold-periods)
 
 
 def busy_machine(n_episodes: int, seed: int, busy: int, backend: str) -> dict:
@@ -361,7 +362,9 @@ def busy_machine(n_episodes: int, seed: int, busy: int, backend: str) -> dict:
     emu, port = start_emulator(f"backend={backend}")
     lost = completed = success = 0
     try:
-        env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK, link={"realtime": True})
+        env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK,
+                                link={"realtime": True, "hold_periods": BUSY_HOLD[0],
+                                      "thread_priority": THREAD_PRIORITY[0]})
         policy = ScriptedExpert(seed=seed).as_module()
         for _ in range(n_episodes):
             try:
@@ -387,6 +390,9 @@ def busy_machine(n_episodes: int, seed: int, busy: int, backend: str) -> dict:
             "successes": success, "link_lost": lost, "missed": s["missed"], "rtt_us_p99": s["rtt_us_p99"]}
 
 
+THREAD_PRIORITY = [None]  # link.thread_priority of the busy and late cases (--thread-priority)
+
+
 def late_caller(n_episodes: int, seed: int, late_s: float, hold_periods: int) -> dict:
     """Episodes of the scripted expert in real time with the caller ``late_s`` late before
     each step (a slow policy), with the link's hold-on thread (``hold_periods``) or without."""
@@ -394,7 +400,8 @@ def late_caller(n_episodes: int, seed: int, late_s: float, hold_periods: int) ->
     lost = completed = success = 0
     try:
         env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK,
-                                link={"realtime": True, "hold_periods": hold_periods})
+                                link={"realtime": True, "hold_periods": hold_periods,
+                                      "thread_priority": THREAD_PRIORITY[0]})
         policy = ScriptedExpert(seed=seed).as_module()
         for _ in range(n_episodes):
             try:
@@ -635,6 +642,9 @@ def main() -> None:
     ap.add_argument("--late-ms", type=float, nargs="+", default=[15.0, 45.0], help="caller lateness per step")
     ap.add_argument("--late-episodes", type=int, default=5, help="episodes per lateness and hold setting")
     ap.add_argument("--hold-periods", type=int, default=10, help="link.hold_periods of the late case")
+    ap.add_argument("--busy-hold-periods", type=int, default=0, help="link.hold_periods of the busy case")
+    ap.add_argument("--thread-priority", type=int, default=None,
+                    help="link.thread_priority (SCHED_FIFO of the link's thread) of the busy and late cases")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--idle-gaps", type=float, nargs="*", default=[0.05, 0.2, 1.0],
                     help="idle gaps (s) before the first-command round trips")
@@ -652,6 +662,7 @@ def main() -> None:
     args = ap.parse_args()
     only = set(args.only)
     ATTACK_SPIN[0] = args.reply_spin
+    BUSY_HOLD[0], THREAD_PRIORITY[0] = args.busy_hold_periods, args.thread_priority
     if args.rt_priority is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
@@ -662,7 +673,8 @@ def main() -> None:
     # every clamp and stop is counted in the figures below; keep the console to the figures
     logging.getLogger("peg_torchrl.hardware").setLevel(logging.CRITICAL)
     results = {"load_average": os.getloadavg(), "cpus": os.cpu_count(), "rt_priority": args.rt_priority,
-               "reply_spin_s": args.reply_spin}
+               "reply_spin_s": args.reply_spin, "busy_hold_periods": args.busy_hold_periods,
+               "thread_priority": args.thread_priority}
     steal0, t0 = cpu_steal_s(), time.monotonic()
     if only & {"rtt", "idle", "loss", "cut", "fuzz"}:
         shared(args, only, results)

@@ -60,3 +60,25 @@ def test_hold_periods_is_bounded_and_off_by_default():
         LinkConfig(hold_periods=51)
     with pytest.raises(ValueError, match="link.hold_periods=-1 is invalid"):
         LinkConfig(hold_periods=-1)
+
+
+@pytest.mark.realtime
+def test_the_links_thread_runs_under_sched_fifo_when_permitted(caplog):
+    import os
+
+    from peg_torchrl.robot import ControllerLink
+    from peg_torchrl.robot.protocol import Mode
+
+    with emulator_process(*EMULATOR_TASK, "watchdog_periods=100") as emu:
+        link = ControllerLink("127.0.0.1", emu.port, 0.01,
+                              LinkConfig(realtime=True, hold_periods=2, thread_priority=5))
+        with link, caplog.at_level("WARNING", logger="peg_torchrl.hardware.link"):
+            link.start()
+            link.exchange(Mode.RESET, start_pose=(0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+            link.exchange(Mode.RUN, (0.0, 0.0, -5.0, 0.0, 0.0, 0.0))
+            tid = link._pump.native_id
+            policy = os.sched_getscheduler(tid)
+            main_policy = os.sched_getscheduler(0)
+    assert main_policy == os.SCHED_OTHER  # the caller's thread keeps the normal scheduler
+    permitted = policy == os.SCHED_FIFO
+    assert permitted or "cannot run the link's thread under SCHED_FIFO" in caplog.text

@@ -122,6 +122,8 @@ class LinkConfig:
     keeps the 100 Hz schedule when the caller (the policy, the env's transforms) is late: it
     repeats the last RUN wrench for up to this many periods, then lets the controller's
     watchdog hold the robot. 0 (the default): the caller's step sends each command.
+    ``thread_priority``: run that thread (only it) under ``SCHED_FIFO`` at this priority
+    (Linux, needs CAP_SYS_NICE; a warning and the normal priority otherwise).
     ``auth_key_file``: a file holding the pre-shared key that authenticates every command
     (``docs/protocol.md``, "Authentication"; :mod:`peg_torchrl.robot.auth`), for a link that
     crosses a shared network; the controller must hold the same key. ``None``: commands
@@ -142,6 +144,8 @@ class LinkConfig:
     auth_key_file: Optional[str] = None
     hold_periods: int = bounded(0, ge=0, le=50, integer=True, unit="control periods",
                                 note="0: no hold-on thread")
+    thread_priority: Optional[int] = bounded(None, ge=1, le=99, integer=True, optional=True,
+                                             note="SCHED_FIFO priority of the link's thread")
 
     def __post_init__(self) -> None:
         check_host("link.bind_host", self.bind_host)

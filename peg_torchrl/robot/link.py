@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import collections
 import logging
+import os
 import select
 import socket
 import statistics
@@ -378,6 +379,14 @@ class ControllerLink:
         """Serve RUN requests at the schedule's ticks; between them repeat the last RUN
         wrench, at most ``hold_periods`` times in a row, while armed (an episode runs)."""
         hold = self.config.hold_periods
+        priority = self.config.thread_priority
+        if priority is not None:
+            try:  # this thread only: the caller's threads keep the normal scheduler
+                os.sched_setscheduler(threading.get_native_id(), os.SCHED_FIFO,
+                                      os.sched_param(priority))
+            except (AttributeError, OSError) as e:
+                log.warning("link: cannot run the link's thread under SCHED_FIFO priority %d (%s): it "
+                            "runs at the normal priority", priority, e)
         while not self._pump_stop:
             with self._cv:
                 if self._request is None and not (self._armed and self._repeats < hold):
