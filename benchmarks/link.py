@@ -112,6 +112,13 @@ def stop_emulator(proc: subprocess.Popen) -> dict:
             "watchdog_trips_ms": trips, "safe_stops_ms": stops, "safe_stops_while_holding": stops_holding}
 
 
+def attack_link() -> LinkConfig:
+    """The PC link of the attack cases: real time, with --reply-spin, and with the link's own
+    thread when --busy-hold-periods/--thread-priority ask for it."""
+    return LinkConfig(realtime=True, reply_spin_s=ATTACK_SPIN[0], hold_periods=BUSY_HOLD[0],
+                      thread_priority=THREAD_PRIORITY[0])
+
+
 def latency(samples_ms: list) -> dict:
     """p50/max of stop latencies (ms) and how many are within the 31 ms target."""
     if not samples_ms:
@@ -210,7 +217,7 @@ def flood_at_pc(trials: int) -> dict:
     port = int(line.split()[1])
     samples, junk = [], 0
     try:
-        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True, reply_spin_s=ATTACK_SPIN[0]))
+        link = ControllerLink("127.0.0.1", port, 0.01, attack_link())
         with link:
             for _ in range(trials):
                 link.start()
@@ -245,7 +252,7 @@ def flood_at_controller(trials: int) -> dict:
     lost, unreachable, pc_stops = 0, 0, []
     try:
         time.sleep(0.2)
-        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True, reply_spin_s=ATTACK_SPIN[0]))
+        link = ControllerLink("127.0.0.1", port, 0.01, attack_link())
         with link:
             for _ in range(trials):
                 try:
@@ -279,7 +286,7 @@ def hijack(trials: int, seed: int) -> dict:
     raw.bind(("127.0.0.1", 0))
     raw.settimeout(0.2)
     try:
-        link = ControllerLink("127.0.0.1", port, 0.01, LinkConfig(realtime=True, reply_spin_s=ATTACK_SPIN[0]))
+        link = ControllerLink("127.0.0.1", port, 0.01, attack_link())
         with link:
             for k in range(trials):
                 try:

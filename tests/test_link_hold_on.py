@@ -82,3 +82,24 @@ def test_the_links_thread_runs_under_sched_fifo_when_permitted(caplog):
     assert main_policy == os.SCHED_OTHER  # the caller's thread keeps the normal scheduler
     permitted = policy == os.SCHED_FIFO
     assert permitted or "cannot run the link's thread under SCHED_FIFO" in caplog.text
+
+
+def test_a_link_lost_during_a_repeat_reaches_the_callers_next_command_and_it_is_not_sent():
+    """The controller falls silent while the caller is late: the thread's repeat loses the
+    link (safe-stop sent); the caller's next RUN raises that LinkLost instead of being sent."""
+    from realtime_peers import fake_controller_process
+
+    from peg_torchrl.robot import ControllerLink
+    from peg_torchrl.robot.protocol import Mode
+
+    with fake_controller_process(silent_after=3) as ctl:
+        link = ControllerLink("127.0.0.1", ctl.port, 0.01, LinkConfig(realtime=True, hold_periods=50))
+        with link:
+            link.start()
+            link.exchange(Mode.RUN)  # answer 2; the thread repeats it (answer 3), then silence
+            time.sleep(0.2)  # late: the repeats go unanswered and the watchdog fires
+            sent = link.stats.sent
+            with pytest.raises(LinkLost, match="no valid reply"):
+                link.exchange(Mode.RUN)
+            assert link.stats.sent == sent and link.stats.links_lost == 1  # not sent after the loss
+            assert link.lost_at_ns > link.last_good_ns

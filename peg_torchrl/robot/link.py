@@ -395,6 +395,12 @@ class ControllerLink:
                 own = self._request is not None
             with self._lock:
                 with self._cv:  # re-checked under the lock: a HOLD may have disarmed it meanwhile
+                    if own and self._pending_error is not None:
+                        # a repeat lost the link before this request came up: it gets that error
+                        # and is not sent
+                        self._error, self._pending_error, self._request = self._pending_error, None, None
+                        self._cv.notify_all()
+                        continue
                     if own:
                         wrench, self._request, self._repeats = self._request, None, 0
                     elif self._armed and self._repeats < hold and self._request is None:
