@@ -27,7 +27,10 @@ from pathlib import Path
 from typing import Optional
 
 CONTROLLER_DIR = Path(__file__).resolve().parents[1] / "controller"
-BINARY = "peg-controller-sim"
+#: backend -> (make target, binary): ``c`` the portable core with the MuJoCo robot;
+#: ``motoplus`` the YRC1000 application itself on a fake MotoPlus library backed by MuJoCo.
+TARGETS = {"c": ("sim", "peg-controller-sim"), "motoplus": ("motoplus-sim", "peg-motoplus-sim")}
+BINARY = TARGETS["c"][1]
 
 
 class ControllerBuildError(RuntimeError):
@@ -40,7 +43,8 @@ def _sources() -> list[Path]:
             f"the C controller's sources are not in this installation ({CONTROLLER_DIR} is missing): "
             "backend=c needs the project installed from a clone (pip install -e .)")
     return sorted([CONTROLLER_DIR / "Makefile", *CONTROLLER_DIR.glob("src/*.c"),
-                   *CONTROLLER_DIR.glob("include/peg/*.h"), *CONTROLLER_DIR.glob("linux/*.c")])
+                   *CONTROLLER_DIR.glob("include/peg/*.h"), *CONTROLLER_DIR.glob("linux/*.[ch]"),
+                   *CONTROLLER_DIR.glob("motoplus/*.c"), *CONTROLLER_DIR.glob("motoplus/fake/*.h")])
 
 
 def _mujoco_dir() -> Path:
@@ -53,15 +57,17 @@ def cache_dir() -> Path:
     return Path(os.environ.get("PEG_TORCHRL_CACHE") or Path.home() / ".cache" / "peg-torchrl")
 
 
-def build() -> Path:
-    """The compiled controller, built now if this version of its sources was not yet."""
+def build(backend: str = "c") -> Path:
+    """The compiled controller of ``backend`` (:data:`TARGETS`), built now if this version of
+    its sources was not yet."""
+    target, binary_name = TARGETS[backend]
     sources = _sources()
     mujoco_dir = _mujoco_dir()
     digest = hashlib.sha256(str(mujoco_dir).encode())
     for path in sources:
         digest.update(path.name.encode() + b"\0" + path.read_bytes())
     out = cache_dir() / "controller" / digest.hexdigest()[:16]
-    binary = out / BINARY
+    binary = out / binary_name
     if binary.is_file():
         return binary
     for tool in ("make", "cc"):
@@ -72,7 +78,8 @@ def build() -> Path:
     work = Path(tempfile.mkdtemp(prefix="build-", dir=out.parent))
     try:
         result = subprocess.run(["make", "-C", str(CONTROLLER_DIR), f"BUILD={work}",
-                                 f"MUJOCO_DIR={mujoco_dir}", "sim"], capture_output=True, text=True)
+                                 f"MUJOCO_DIR={mujoco_dir}", "sim", "motoplus-sim"], capture_output=True,
+                                text=True)
         if result.returncode != 0:
             raise ControllerBuildError(f"building the C controller failed:\n{result.stdout[-2000:]}"
                                        f"{result.stderr[-4000:]}")
@@ -129,14 +136,51 @@ def command(binary: Path, model: Path, task, config, duration_s: Optional[float]
     return args
 
 
-def serve(task, config, duration_s: Optional[float] = None) -> int:
-    """Run the compiled controller for ``task`` until SIGINT/SIGTERM (or ``duration_s``);
-    its output is this process's. Returns its exit status."""
-    binary = build()
+def motoplus_command(binary: Path, model: Path, task, config) -> list[str]:
+    """The command line of the MotoPlus application on the fake library. Its limits, watchdog
+    and peer are the application's compile-time settings (docs/controller.md): other values
+    are refused here rather than ignored."""
+    from peg_torchrl.emulator import EmulatorConfig
+
+    defaults = EmulatorConfig()
+    for name in ("watchdog_periods", "robot_max_force_n", "robot_max_torque_nm", "session_timeout_s",
+                 "workspace_xy_mm", "workspace_z_min_mm", "workspace_z_max_mm", "auth_key_file",
+                 "reply_delay_s"):
+        value = getattr(config, name)
+        if value != getattr(defaults, name):
+            raise ValueError(f"{name}={value!r} is invalid with backend=motoplus: expected the default "
+                             f"{getattr(defaults, name)!r} (the MotoPlus application's settings are "
+                             "compile-time; use backend=c, or CONFIGURE for the limits)")
+    if config.host != "127.0.0.1" or config.peer_host != "127.0.0.1":
+        raise ValueError("backend=motoplus listens on 127.0.0.1 and takes commands from 127.0.0.1 only")
+    return [str(binary), "--model", str(model), "--port", str(config.port),
+            "--substeps", str(task.n_substeps),
+            "--period-us", str(int(round(task.episode.control_timestep_s * 1e6))),
+            "--max-penetration-um", repr(float(task.episode.max_penetration_um)),
+            "--height-mm", repr(float(task.start.height_mm))]
+
+
+def serve(task, config, duration_s: Optional[float] = None, backend: str = "c") -> int:
+    """Run the compiled controller of ``backend`` for ``task`` until SIGINT/SIGTERM (or
+    ``duration_s``); its output is this process's. Returns its exit status."""
+    binary = build(backend)
     with tempfile.TemporaryDirectory(prefix="peg-controller-") as tmp:
         model = write_model(task, Path(tmp) / "task.mjb")
-        proc = subprocess.Popen(command(binary, model, task, config, duration_s), stdout=sys.stdout,
-                                stderr=sys.stderr)
+        if backend == "motoplus":
+            args = motoplus_command(binary, model, task, config)
+        else:
+            args = command(binary, model, task, config, duration_s)
+        proc = subprocess.Popen(args, stdout=sys.stdout, stderr=sys.stderr)
+        if backend == "motoplus" and duration_s is not None:
+            import threading
+
+            def stop():
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGTERM)
+
+            timer = threading.Timer(duration_s, stop)
+            timer.daemon = True
+            timer.start()
 
         def forward(signum, frame):
             if proc.poll() is None:

@@ -500,12 +500,13 @@ class EmulatorAppConfig(EmulatorConfig):
     ``auth_key_file``, ``reply_delay_s`` as :class:`EmulatorConfig`; ``clearance_um`` and
     ``task.*`` the simulated task (as ``env.clearance_um`` / ``env.task.*`` of ``env=sim``);
     ``duration_s``: stop after this long (``null``: until SIGINT/SIGTERM); ``log_level``.
-    ``backend``: ``python`` (this module) or ``c``, the compiled controller of
-    ``controller/`` with the same task model as its robot
+    ``backend``: ``python`` (this module); ``c``, the compiled controller of ``controller/``
+    with the same task model as its robot; or ``motoplus``, the YRC1000 application itself
+    on a fake MotoPlus library whose robot is that model, in real time
     (:mod:`peg_torchrl.compiled_controller`; built on first use, needs gcc and make).
     """
 
-    backend: str = bounded("python", choices=("python", "c"))
+    backend: str = bounded("python", choices=("python", "c", "motoplus"))
     clearance_um: Optional[float] = None
     task: SimTaskConfig = field(default_factory=SimTaskConfig)
     duration_s: Optional[float] = None
@@ -526,8 +527,8 @@ SIGUSR1 presses / releases the emulated emergency stop; SIGINT/SIGTERM stop the 
 keys: host, port (0: a free port), peer_host (null: any sender), watchdog_periods,
 robot_max_force_n, robot_max_torque_nm, session_timeout_s, workspace_xy_mm, workspace_z_min_mm,
 workspace_z_max_mm, auth_key_file (a file with the pre-shared key), reply_delay_s (answer this
-long after each command arrived), backend (python, or c: the compiled controller of
-controller/), clearance_um, task.<group>.<field>
+long after each command arrived), backend (python; c: the compiled controller of
+controller/; motoplus: the YRC1000 application on a fake MotoPlus), clearance_um, task.<group>.<field>
 (as env.task.* of env=sim), duration_s, log_level.
 """
 
@@ -567,11 +568,11 @@ def main(argv: Optional[list[str]] = None) -> int:
         print(f"peg-robot-emulator: {e}", file=sys.stderr)
         return 2
     logging.basicConfig(level=app.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    if app.backend == "c":
+    if app.backend in ("c", "motoplus"):
         from peg_torchrl.compiled_controller import ControllerBuildError, serve
 
         try:
-            return serve(task, emu_cfg, app.duration_s)
+            return serve(task, emu_cfg, app.duration_s, app.backend)
         except (ControllerBuildError, ValueError) as e:
             print(f"peg-robot-emulator: {e}", file=sys.stderr)
             return 1

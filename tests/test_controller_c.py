@@ -250,3 +250,55 @@ def test_peg_eval_peg_collect_and_a_gail_smoke_run_against_the_compiled_controll
         assert (tmp_path / "train" / "policy.pt").is_file() and result["eval"]["n_episodes"] == 1
     c = counters(emu.stdout)
     assert emu.returncode == 0 and c["run"] >= 100 and c["reset"] >= 4
+
+
+# --- the YRC1000 application itself, on the fake MotoPlus library (backend=motoplus) -------------
+
+
+@needs_toolchain
+@pytest.mark.realtime
+def test_the_motoplus_application_runs_episodes_on_the_fake_motoplus_and_holds_on_a_cut():
+    """motoplus/peg_motoplus.c, unchanged, on a fake MotoPlus whose robot is the MuJoCo
+    model in real time: RESET as a move then impedance control, RUN answered after two
+    interpolation ticks, and its own watchdog (3 periods) when the link is cut."""
+    from realtime_peers import counters, emulator_process, proxy_process
+
+    from peg_torchrl.envs import ScriptedExpert
+    from peg_torchrl.envs.hardware import make_hardware_env
+    from peg_torchrl.robot import LinkLost
+
+    with emulator_process(*EMULATOR_TASK, "backend=motoplus") as emu, proxy_process(emu.port) as proxy:
+        # lock-step with a loose PC watchdog: the application runs in real time on its own
+        # ticks (a RUN acts two ticks, 8 ms); what is timed here is its watchdog, not the PC's
+        env = make_hardware_env(0, host="127.0.0.1", port=proxy.port, task=task_config(), link=LOOSE)
+        try:
+            policy = ScriptedExpert(seed=0).as_module()
+            td = env.rollout(300, policy, break_when_any_done=True)
+            assert bool(td["next", "terminated"][-1])  # inserted
+            td = env.reset()
+            for _ in range(5):
+                td = env.step(policy(td))["next"]
+            proxy.command("cut")
+            with pytest.raises(LinkLost):
+                for _ in range(50):
+                    td = env.step(policy(td))["next"]
+            import time
+
+            time.sleep(0.1)  # the application's watchdog holds meanwhile
+        finally:
+            env.close()
+    c = counters(emu.stdout)
+    assert c["watchdog_trips"] == 1 and c["reset"] >= 2 and c["run"] >= 50
+
+
+@needs_toolchain
+def test_backend_motoplus_refuses_settings_it_fixes_at_compile_time():
+    import os
+    import sys
+
+    emulator = str(Path(sys.executable).parent / "peg-robot-emulator")
+    run = subprocess.run([emulator, "port=0", "backend=motoplus", "watchdog_periods=100"],
+                         capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "MUJOCO_GL": "egl"})
+    assert run.returncode == 1
+    assert "watchdog_periods=100 is invalid with backend=motoplus" in run.stderr

@@ -1,17 +1,17 @@
 /* The YRC1000 application: the portable core (peg/core.h) on MotoPlus.
  *
- * mpUsrRoot starts one task, peg_task, that runs a 10 ms cycle on the controller's
- * interpolation clock (mpClkAnnounce; the cycle runs on the first tick at or after each
- * 10 ms boundary of mpGetRtc). Each cycle:
+ * mpUsrRoot starts one task, peg_task, that wakes on every tick of the controller's
+ * interpolation clock (mpClkAnnounce; PEG_TICK_MS, 4 ms on the YRC1000). On each tick:
  *   1. read the pose (feedback pulses -> joint angles -> tool pose, MP_COORD) and the wrist
  *      force (mpFcsGetForceData), in the hole frame;
- *   2. answer the RUN of the previous cycle (its period is over) after the controller's own
- *      checks (workspace, tilt, measured force);
+ *   2. answer a RUN once it has acted for PEG_REPLY_TICKS ticks (8 ms; a command is read at
+ *      most a tick after it arrives, so it is answered within about 12 ms, inside the PC's
+ *      reply timeout) after the controller's own checks (workspace, tilt, measured force);
  *   3. follow a RESET's motion; when it arrives, start impedance control centred there;
  *   4. the watchdog (peg_core_poll): no command for 3 periods while running -> reference 0;
- *   5. read at most PEG_RECEIVE_BUDGET datagrams (mpSelect with no wait, mpRecvFrom): each
- *      goes through peg_core_receive; a RUN sets the reference force (mpFcsSetReferenceForce)
- *      and ends the reading for this cycle.
+ *   5. unless a RUN is in flight, read at most PEG_RECEIVE_BUDGET datagrams (mpSelect with
+ *      no wait, mpRecvFrom): each goes through peg_core_receive; a RUN sets the reference
+ *      force (mpFcsSetReferenceForce) and ends the reading.
  *
  * Everything is static: no allocation once the task runs. Settings below are compile-time
  * (docs/controller.md lists them with their units and where they come from). */
@@ -28,7 +28,10 @@
 #ifndef PEG_PC_ADDRESS
 #define PEG_PC_ADDRESS 0xC0A8FF0Au /* 192.168.255.10: the PC on the robot network */
 #endif
-#define PEG_PERIOD_MS 10
+#ifndef PEG_TICK_MS
+#define PEG_TICK_MS 4        /* the interpolation clock's period */
+#endif
+#define PEG_REPLY_TICKS 2    /* a RUN is answered after acting this many ticks */
 #define PEG_GROUP 0          /* robot R1 */
 #define PEG_TOOL 1           /* tool 1: the peg tip */
 #define PEG_USER_FRAME 1     /* user frame 1: the hole frame (taught) */
@@ -55,6 +58,7 @@ static uint8_t rx[2048];
 static uint8_t tx[PEG_STATE_SIZE];
 static int sock = -1;
 static int run_pending = 0;
+static unsigned run_ticks = 0;
 static int moving = 0;
 static uint32_t session_counter = 0;
 
@@ -205,7 +209,8 @@ static void read_commands(void)
             reply(); /* MOVING until it arrives; the PC resends RESET */
         } else if (act == PEG_DO_RUN) {
             apply_reference();
-            run_pending = 1; /* answered at the end of its period, next cycle */
+            run_pending = 1; /* answered once it has acted for PEG_REPLY_TICKS ticks */
+            run_ticks = 0;
             return;
         } else if (act == PEG_DO_REPLY) {
             apply_reference();
@@ -222,7 +227,6 @@ static int peg_task(int a1, int a2, int a3, int a4, int a5, int a6, int a7, int 
     peg_config cfg;
     struct sockaddr_in addr;
     MP_FCS_AXES_DATA offset;
-    uint32_t next;
     (void)a1; (void)a2; (void)a3; (void)a4; (void)a5; (void)a6; (void)a7; (void)a8; (void)a9; (void)a10;
     peg_config_defaults(&cfg);
     cfg.peer_ip = PEG_PC_ADDRESS;
@@ -238,15 +242,10 @@ static int peg_task(int a1, int a2, int a3, int a4, int a5, int a6, int a7, int 
         return -1;
     }
     (void)mpFcsStartMeasuring(MP_FCS_R1ID, 100, offset);
-    next = (uint32_t)mpGetRtc();
     for (;;) {
         (void)mpClkAnnounce(MP_INTERPOLATION_CLK);
-        if ((int32_t)((uint32_t)mpGetRtc() - next) < 0) {
-            continue;
-        }
-        next += PEG_PERIOD_MS;
         (void)sense(&sensors);
-        if (run_pending) {
+        if (run_pending && ++run_ticks >= PEG_REPLY_TICKS) {
             peg_core_period_done(&core, &sensors);
             if (core.state == PEG_FAULT) {
                 apply_reference(); /* the controller's own stop: zero force */
@@ -258,9 +257,20 @@ static int peg_task(int a1, int a2, int a3, int a4, int a5, int a6, int a7, int 
         if (peg_core_poll(&core, now_ns())) {
             apply_reference();
         }
-        read_commands();
+        if (!run_pending) {
+            read_commands();
+        }
     }
 }
+
+#ifdef PEG_MOTOPLUS_DIAGNOSTICS
+/* The core, for a test build's counters (never on the controller). */
+const peg_core *peg_motoplus_core(void);
+const peg_core *peg_motoplus_core(void)
+{
+    return &core;
+}
+#endif
 
 void mpUsrRoot(int a1, int a2, int a3, int a4, int a5, int a6, int a7, int a8, int a9, int a10)
 {

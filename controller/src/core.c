@@ -222,6 +222,10 @@ static peg_action apply(peg_core *core, const peg_command *cmd)
             hold_unless_latched(core, PEG_HOLDING);
             return PEG_DO_REPLY;
         }
+        if ((core->state == PEG_MOVING || core->state == PEG_READY) &&
+            memcmp(core->start_pose, cmd->start_pose, sizeof core->start_pose) == 0) {
+            return PEG_DO_REPLY; /* the PC resends RESET until READY: the same move goes on */
+        }
         hold(core);
         memcpy(core->start_pose, cmd->start_pose, sizeof core->start_pose);
         core->steps = 0;

@@ -328,6 +328,29 @@ static void test_watchdog_timing(void)
     CHECK(!c.linked && c.state == PEG_WATCHDOG_HOLD && c.counts.session_timeouts == 1u);
 }
 
+static void test_a_resent_reset_continues_the_same_move(void)
+{
+    peg_core c;
+    peg_config cfg;
+    uint8_t p[256];
+    size_t n;
+    uint64_t now = 100 * MS;
+    static const double other[6] = {0.5, 0.0, 1.0, 0.0, 0.0, 0.0};
+    peg_config_defaults(&cfg);
+    CHECK(peg_core_init(&c, &cfg, counter_rng, &rng_state) == NULL);
+    n = command(p, 1, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
+    feed(&c, p, n, PC, now);
+    n = command(p, 2, PEG_MODE_RESET, NULL, START, NULL, 0);
+    CHECK(peg_core_receive(&c, p, n, PC, now + MS) == PEG_DO_MOVE && c.state == PEG_MOVING);
+    n = command(p, 3, PEG_MODE_RESET, NULL, START, NULL, 0); /* resent while moving */
+    CHECK(peg_core_receive(&c, p, n, PC, now + 11 * MS) == PEG_DO_REPLY && c.state == PEG_MOVING);
+    peg_core_move_done(&c);
+    n = command(p, 4, PEG_MODE_RESET, NULL, START, NULL, 0); /* resent once there */
+    CHECK(peg_core_receive(&c, p, n, PC, now + 21 * MS) == PEG_DO_REPLY && c.state == PEG_READY);
+    n = command(p, 5, PEG_MODE_RESET, NULL, other, NULL, 0); /* another target: a new move */
+    CHECK(peg_core_receive(&c, p, n, PC, now + 31 * MS) == PEG_DO_MOVE && c.state == PEG_MOVING);
+}
+
 static void test_reset_box_and_sequence_wrap(void)
 {
     peg_core c;
@@ -551,6 +574,7 @@ int main(int argc, char **argv)
     test_episode_and_session_owner();
     test_watchdog_timing();
     test_reset_box_and_sequence_wrap();
+    test_a_resent_reset_continues_the_same_move();
     test_authentication();
     test_controller_stops();
     test_config_maxima();

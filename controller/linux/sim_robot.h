@@ -1,0 +1,39 @@
+/* The robot of the Linux builds: the task's MuJoCo model (written by the Python side as a
+ * .mjb), placed and stepped exactly as peg-robot-emulator does (peg_torchrl/envs/task.py). */
+#ifndef PEG_SIM_ROBOT_H
+#define PEG_SIM_ROBOT_H
+
+#include <mujoco/mujoco.h>
+
+#include "peg/core.h"
+
+#define NJ 6
+
+typedef struct {
+    mjModel *m;
+    mjData *d;
+    int tip;
+    int force_adr, torque_adr;
+    int contacts_adr;
+    int qpos[NJ];
+    int target_ctrl[NJ], wrench_ctrl[NJ];
+    int substeps;
+    double max_penetration_um;
+    int warnings[3];
+    double max_abs_applied[6];
+} sim_robot;
+
+/* Load the model (exits with a message when it cannot). */
+void robot_open(sim_robot *r, const char *path, int substeps, double max_penetration_um);
+void robot_close(sim_robot *r);
+/* The task's start_episode: the tip at pose (mm, deg), at rest, springs centred there. */
+void robot_place(sim_robot *r, const double pose[6]);
+/* Pose (mm, deg), wrist wrench (N, N m) and penetration (µm) now. */
+void robot_sense(const sim_robot *r, peg_sensors *s);
+void robot_set_wrench(sim_robot *r, const double w[6]);
+/* n substeps with the applied wrench w; 1 when the physics failed. */
+int robot_steps(sim_robot *r, const double w[6], int n);
+/* One control period (substeps) with the applied wrench w; 1 when the physics failed. */
+int robot_period(sim_robot *r, const double w[6]);
+
+#endif
