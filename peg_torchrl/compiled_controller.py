@@ -140,9 +140,7 @@ def motoplus_command(binary: Path, model: Path, task, config) -> list[str]:
     """The command line of the MotoPlus application on the fake library. Its limits, watchdog
     and peer are the application's compile-time settings (docs/controller.md): other values
     are refused here rather than ignored."""
-    from peg_torchrl.emulator import EmulatorConfig
-
-    defaults = EmulatorConfig()
+    defaults = type(config)()  # the EmulatorConfig defaults (the emulator sits above this module)
     for name in ("watchdog_periods", "robot_max_force_n", "robot_max_torque_nm", "session_timeout_s",
                  "workspace_xy_mm", "workspace_z_min_mm", "workspace_z_max_mm", "auth_key_file",
                  "reply_delay_s"):
