@@ -79,7 +79,8 @@ LIMIT_N = 8.0
 SECTIONS = ("rtt", "idle", "loss", "cut", "fuzz", "flood-pc", "flood-controller", "hijack", "slow", "wrap",
             "busy", "late")
 TARGET_STOP_MS = 31.0  # 3 periods + 1 ms
-ATTACK_SPIN = [LinkConfig.reply_spin_s]  # link.reply_spin_s of the attack cases (--reply-spin)
+#: Link settings of every real-time case here (--reply-spin, --hold-periods, --thread-priority).
+LINK_OPTIONS: dict = {}
 START = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 PUSH = (0.0, 0.0, -5.0, 0.0, 0.0, 0.0)
 
@@ -113,10 +114,8 @@ def stop_emulator(proc: subprocess.Popen) -> dict:
 
 
 def attack_link() -> LinkConfig:
-    """The PC link of the attack cases: real time, with --reply-spin, and with the link's own
-    thread when --busy-hold-periods/--thread-priority ask for it."""
-    return LinkConfig(realtime=True, reply_spin_s=ATTACK_SPIN[0], hold_periods=BUSY_HOLD[0],
-                      thread_priority=THREAD_PRIORITY[0])
+    """The PC link of the attack cases: real time, with :data:`LINK_OPTIONS`."""
+    return LinkConfig(realtime=True, **LINK_OPTIONS)
 
 
 def latency(samples_ms: list) -> dict:
@@ -327,18 +326,21 @@ def hijack(trials: int, seed: int) -> dict:
                 "start_link_refused", 0)}
 
 
-def slow_controller(n_episodes: int, seed: int, delay_s: float = 0.009) -> dict:
-    """Episodes of the scripted expert in real time against a controller that answers
-    ``delay_s`` after each command."""
-    emu, port = start_emulator(f"reply_delay_s={delay_s}")
+def expert_episodes(port: int, n_episodes: int, seed: int, late_s: float = 0.0, **link) -> dict:
+    """``n_episodes`` of the scripted expert in real time through env=hardware at ``port``
+    (the caller ``late_s`` late before each step): completed, inserted, links lost, and the
+    link's counters. ``link``: settings over :data:`LINK_OPTIONS`."""
     lost = completed = success = 0
+    env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK,
+                            link={"realtime": True, **LINK_OPTIONS, **link})
     try:
-        env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK, link={"realtime": True})
         policy = ScriptedExpert(seed=seed).as_module()
         for _ in range(n_episodes):
             try:
                 td = env.reset()
                 while True:
+                    if late_s:
+                        time.sleep(late_s)
                     td = env.step(policy(td))
                     if bool(td["next", "done"]):
                         completed += 1
@@ -348,88 +350,51 @@ def slow_controller(n_episodes: int, seed: int, delay_s: float = 0.009) -> dict:
             except LinkLost:
                 lost += 1
                 time.sleep(0.05)
-        s = env.base_env.link.stats.summary()
+        stats = env.base_env.link.stats.summary()
+    finally:
         env.close()
+    return {"episodes": n_episodes, "completed": completed, "successes": success, "link_lost": lost,
+            "missed": stats["missed"], "repeats": stats["repeats"], "rtt_us_p50": stats["rtt_us_p50"],
+            "rtt_us_p99": stats["rtt_us_p99"], "rtt_us_max": stats["rtt_us_max"]}
+
+
+def slow_controller(n_episodes: int, seed: int, delay_s: float = 0.009) -> dict:
+    """Episodes against a controller that answers ``delay_s`` after each command."""
+    emu, port = start_emulator(f"reply_delay_s={delay_s}")
+    try:
+        r = expert_episodes(port, n_episodes, seed)
     finally:
         e = stop_emulator(emu)
-    return {"delay_s": delay_s, "episodes": n_episodes, "completed": completed, "successes": success,
-            "link_lost": lost, "missed": s["missed"], "rtt_us_p50": s["rtt_us_p50"],
-            "rtt_us_max": s["rtt_us_max"],
-            "emulator_returncode": e["returncode"]}
+    return {"delay_s": delay_s, **r, "emulator_returncode": e["returncode"]}
 
 
 _BUSY = "while True:\n    pass\n"
-BUSY_HOLD = [0]  # link.hold_periods of the busy case (--busy-hold-periods)
 
 
 def busy_machine(n_episodes: int, seed: int, busy: int, backend: str) -> dict:
-    """Episodes of the scripted expert in real time against the emulator (``backend``) while
-    ``busy`` other processes spin on this machine's CPUs: links lost."""
+    """Episodes against the emulator (``backend``) while ``busy`` other processes spin on
+    this machine's CPUs."""
     hogs = [subprocess.Popen([sys.executable, "-c", _BUSY]) for _ in range(busy)]
     emu, port = start_emulator(f"backend={backend}")
-    lost = completed = success = 0
     try:
-        env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK,
-                                link={"realtime": True, "hold_periods": BUSY_HOLD[0],
-                                      "thread_priority": THREAD_PRIORITY[0]})
-        policy = ScriptedExpert(seed=seed).as_module()
-        for _ in range(n_episodes):
-            try:
-                td = env.reset()
-                while True:
-                    td = env.step(policy(td))
-                    if bool(td["next", "done"]):
-                        completed += 1
-                        success += bool(td["next", "terminated"])
-                        break
-                    td = td["next"]
-            except LinkLost:
-                lost += 1
-                time.sleep(0.05)
-        s = env.base_env.link.stats.summary()
-        env.close()
+        r = expert_episodes(port, n_episodes, seed)
     finally:
         for h in hogs:
             h.kill()
             h.wait()
         stop_emulator(emu)
-    return {"backend": backend, "busy_processes": busy, "episodes": n_episodes, "completed": completed,
-            "successes": success, "link_lost": lost, "missed": s["missed"], "rtt_us_p99": s["rtt_us_p99"]}
-
-
-THREAD_PRIORITY = [None]  # link.thread_priority of the busy and late cases (--thread-priority)
+    return {"backend": backend, "busy_processes": busy, **r}
 
 
 def late_caller(n_episodes: int, seed: int, late_s: float, hold_periods: int) -> dict:
-    """Episodes of the scripted expert in real time with the caller ``late_s`` late before
-    each step (a slow policy), with the link's hold-on thread (``hold_periods``) or without."""
+    """Episodes with the caller ``late_s`` late before each step (a slow policy), with the
+    link's hold-on thread (``hold_periods``) or without."""
     emu, port = start_emulator()
-    lost = completed = success = 0
     try:
-        env = make_hardware_env(seed, host="127.0.0.1", port=port, **TASK,
-                                link={"realtime": True, "hold_periods": hold_periods,
-                                      "thread_priority": THREAD_PRIORITY[0]})
-        policy = ScriptedExpert(seed=seed).as_module()
-        for _ in range(n_episodes):
-            try:
-                td = env.reset()
-                while True:
-                    time.sleep(late_s)
-                    td = env.step(policy(td))
-                    if bool(td["next", "done"]):
-                        completed += 1
-                        success += bool(td["next", "terminated"])
-                        break
-                    td = td["next"]
-            except LinkLost:
-                lost += 1
-                time.sleep(0.05)
-        s = env.base_env.link.stats.summary()
-        env.close()
+        r = expert_episodes(port, n_episodes, seed, late_s, hold_periods=hold_periods)
     finally:
         stop_emulator(emu)
-    return {"late_s": late_s, "hold_periods": hold_periods, "episodes": n_episodes, "completed": completed,
-            "successes": success, "link_lost": lost, "repeats": s["repeats"]}
+    return {"late_s": late_s, "hold_periods": hold_periods, **r}
 
 
 def sequence_wrap(steps: int = 40) -> dict:
@@ -648,10 +613,12 @@ def main() -> None:
     ap.add_argument("--busy-episodes", type=int, default=20, help="episodes per busy level")
     ap.add_argument("--late-ms", type=float, nargs="+", default=[15.0, 45.0], help="caller lateness per step")
     ap.add_argument("--late-episodes", type=int, default=5, help="episodes per lateness and hold setting")
-    ap.add_argument("--hold-periods", type=int, default=10, help="link.hold_periods of the late case")
-    ap.add_argument("--busy-hold-periods", type=int, default=0, help="link.hold_periods of the busy case")
+    ap.add_argument("--late-hold", type=int, default=10,
+                    help="link.hold_periods the late case compares with 0")
+    ap.add_argument("--hold-periods", type=int, default=0,
+                    help="link.hold_periods of the other real-time cases")
     ap.add_argument("--thread-priority", type=int, default=None,
-                    help="link.thread_priority (SCHED_FIFO of the link's thread) of the busy and late cases")
+                    help="link.thread_priority (SCHED_FIFO of the link's thread) of the real-time cases")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--idle-gaps", type=float, nargs="*", default=[0.05, 0.2, 1.0],
                     help="idle gaps (s) before the first-command round trips")
@@ -668,8 +635,8 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
     args = ap.parse_args()
     only = set(args.only)
-    ATTACK_SPIN[0] = args.reply_spin
-    BUSY_HOLD[0], THREAD_PRIORITY[0] = args.busy_hold_periods, args.thread_priority
+    LINK_OPTIONS.update(reply_spin_s=args.reply_spin, hold_periods=args.hold_periods,
+                        thread_priority=args.thread_priority)
     if args.rt_priority is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
@@ -680,8 +647,7 @@ def main() -> None:
     # every clamp and stop is counted in the figures below; keep the console to the figures
     logging.getLogger("peg_torchrl.hardware").setLevel(logging.CRITICAL)
     results = {"load_average": os.getloadavg(), "cpus": os.cpu_count(), "rt_priority": args.rt_priority,
-               "reply_spin_s": args.reply_spin, "busy_hold_periods": args.busy_hold_periods,
-               "thread_priority": args.thread_priority}
+               "link_options": LINK_OPTIONS}
     steal0, t0 = cpu_steal_s(), time.monotonic()
     if only & {"rtt", "idle", "loss", "cut", "fuzz"}:
         shared(args, only, results)
@@ -730,7 +696,7 @@ def main() -> None:
     if "late" in only:
         results["late"] = []
         for late_ms in args.late_ms:
-            for hold in (0, args.hold_periods):
+            for hold in (0, args.late_hold):
                 r = late_caller(args.late_episodes, args.seed, late_ms / 1e3, hold)
                 results["late"].append(r)
                 print(f"caller {late_ms:g} ms late per step, hold_periods={hold}: "

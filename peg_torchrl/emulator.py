@@ -41,7 +41,7 @@ import sys
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Optional
 
 from peg_torchrl.bounds import bounded, validate
@@ -171,7 +171,8 @@ class RobotEmulator(Serving):
         # a plain task contract is simulated with the default simulator settings
         sim = task if isinstance(task, SimTaskConfig) else SimTaskConfig.from_overrides(base=task)
         self.task_config = sim
-        self.config = config or EmulatorConfig()
+        # a copy: CONFIGURE changes this emulator's limits, never the caller's config
+        self.config = replace(config) if config is not None else EmulatorConfig()
         self.env = load(config=self.task_config)
         self.physics = self.env.physics
         self.task = self.env.task

@@ -7,16 +7,9 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from test_hardware_protocol import GOLDEN_RUN, GOLDEN_STATE, RUN
 
-from peg_torchrl.robot.protocol import (
-    Command,
-    ControllerState,
-    Mode,
-    State,
-    Status,
-    encode_command,
-    encode_state,
-)
+from peg_torchrl.robot.protocol import encode_command
 
 CONTROLLER = Path(__file__).resolve().parents[1] / "controller"
 GOLDEN = CONTROLLER / "tests" / "golden_packets.txt"
@@ -31,16 +24,12 @@ def golden() -> dict:
     return out
 
 
-def test_the_golden_packets_the_c_tests_read_are_the_python_encodings():
-    run = Command(seq=7, mode=Mode.RUN, wrench=(0.5, -0.25, -10.0, 0.01, -0.02, 0.0), t_send_ns=123456789)
-    state = State(seq=9, echo_seq=7, state=ControllerState.RUNNING, status=Status.LIMIT_HIT,
-                  pose=(0.1, -0.2, 0.5, 1.0, -2.0, 0.0), wrench=(0.0, 0.0, 10.0, 0.0, 0.0, 0.0),
-                  applied_wrench=(0.5, -0.25, -10.0, 0.01, -0.02, 0.0), period_us=10000, time_ns=20_000_000,
-                  t_send_ns=5, t_echo_ns=123456789, penetration_um=1.5)
+def test_the_golden_packets_the_c_tests_read_are_the_python_ones():
+    """The spec's golden packets (checked against the Python encoders in
+    test_hardware_protocol.py) and the authenticated RUN, as the C tests read them."""
     g = golden()
-    assert g["run"] == encode_command(run)
-    assert g["state"] == encode_state(state)
-    assert g["run_auth"] == encode_command(run, bytes(range(32)), 0x01020304)
+    assert g["run"] == GOLDEN_RUN and g["state"] == GOLDEN_STATE
+    assert g["run_auth"] == encode_command(RUN, bytes(range(32)), 0x01020304)
 
 
 @pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
@@ -78,6 +67,25 @@ def episode(port, link=None, seed=0):
         env.close()
 
 
+def cut_mid_episode(env, proxy):
+    """Five steps of the scripted expert, then the link cut at the proxy: the PC loses it,
+    and the controller's watchdog has 100 ms to hold."""
+    import time
+
+    from peg_torchrl.envs import ScriptedExpert
+    from peg_torchrl.robot import LinkLost
+
+    policy = ScriptedExpert(seed=0).as_module()
+    td = env.reset()
+    for _ in range(5):
+        td = env.step(policy(td))["next"]
+    proxy.command("cut")
+    with pytest.raises(LinkLost):
+        for _ in range(50):
+            td = env.step(policy(td))["next"]
+    time.sleep(0.1)
+
+
 @needs_toolchain
 def test_the_compiled_controller_gives_the_python_emulators_trajectory():
     """The same seed through env=hardware against both: the same poses and wrenches, bit
@@ -101,25 +109,13 @@ def test_the_compiled_controller_gives_the_python_emulators_trajectory():
 def test_a_cut_link_makes_the_compiled_controller_hold_within_its_watchdog_time():
     from realtime_peers import counters, emulator_process, proxy_process, watchdog_trips_ms
 
-    from peg_torchrl.envs import ScriptedExpert
     from peg_torchrl.envs.hardware import make_hardware_env
-    from peg_torchrl.robot import LinkLost
 
     with emulator_process(*EMULATOR_TASK, "backend=c") as emu, proxy_process(emu.port) as proxy:
         env = make_hardware_env(0, host="127.0.0.1", port=proxy.port, task=task_config(),
                                 link={"realtime": True})
         try:
-            policy = ScriptedExpert(seed=0).as_module()
-            td = env.reset()
-            for _ in range(5):
-                td = env.step(policy(td))["next"]
-            proxy.command("cut")
-            with pytest.raises(LinkLost):
-                for _ in range(50):
-                    td = env.step(policy(td))["next"]
-            import time
-
-            time.sleep(0.1)  # the controller's watchdog trips meanwhile
+            cut_mid_episode(env, proxy)
         finally:
             env.close()
     trips = watchdog_trips_ms(emu.stderr)
@@ -265,7 +261,6 @@ def test_the_motoplus_application_runs_episodes_on_the_fake_motoplus_and_holds_o
 
     from peg_torchrl.envs import ScriptedExpert
     from peg_torchrl.envs.hardware import make_hardware_env
-    from peg_torchrl.robot import LinkLost
 
     with emulator_process(*EMULATOR_TASK, "backend=motoplus") as emu, proxy_process(emu.port) as proxy:
         # lock-step with a loose PC watchdog: the application runs in real time on its own
@@ -275,16 +270,7 @@ def test_the_motoplus_application_runs_episodes_on_the_fake_motoplus_and_holds_o
             policy = ScriptedExpert(seed=0).as_module()
             td = env.rollout(300, policy, break_when_any_done=True)
             assert bool(td["next", "terminated"][-1])  # inserted
-            td = env.reset()
-            for _ in range(5):
-                td = env.step(policy(td))["next"]
-            proxy.command("cut")
-            with pytest.raises(LinkLost):
-                for _ in range(50):
-                    td = env.step(policy(td))["next"]
-            import time
-
-            time.sleep(0.1)  # the application's watchdog holds meanwhile
+            cut_mid_episode(env, proxy)
         finally:
             env.close()
     c = counters(emu.stdout)

@@ -470,7 +470,8 @@ def test_a_controller_that_clamps_the_command_stops_the_pc_at_once():
                 td = td["next"]
             assert steps < 10, "the PC ran on after the controller's LIMIT_HIT"
             assert any("LIMIT_HIT" in s for s in env.safety_stops), env.safety_stops
-            assert emu.counts["safe_stop"] >= 1 and env.safety.counts["stop_controller_limit"] == 1
+            assert wait_for(lambda: emu.counts["safe_stop"] >= 1)  # the stop packets land within ms
+            assert env.safety.counts["stop_controller_limit"] == 1
         finally:
             env.close()
 

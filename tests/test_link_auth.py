@@ -9,6 +9,7 @@ import socket
 import struct
 import time
 import zlib
+from pathlib import Path
 
 import pytest
 
@@ -33,15 +34,11 @@ KEY = bytes.fromhex(KEY_HEX)
 LOOSE = dict(realtime=False, watchdog_periods=100, reply_timeout_s=0.5)
 TASK = TaskConfig.from_overrides(clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5)
 START = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-#: RUN seq 7, t_send_ns 123456789, wrench (0.5, -0.25, -10, 0.01, -0.02, 0), session 0x01020304,
-#: key KEY_HEX: the authenticated golden packet of docs/protocol.md.
-GOLDEN_AUTH = bytes.fromhex(
-    "504547480101940007000000000000001 5cd5b0700000000".replace(" ", "")
-    + "03010000" + "00000000"
-    + "000000000000e03f000000000000d0bf00000000000024c0"
-    + "7b14ae47e17a843f7b14ae47e17a94bf0000000000000000"
-    + "00" * 48
-)
+#: The authenticated RUN of docs/protocol.md (seq 7, session 0x01020304, key KEY_HEX), as the
+#: C tests read it.
+GOLDEN_AUTH = next(bytes.fromhex(line.split()[1]) for line in
+                   (Path(__file__).resolve().parents[1] / "controller" / "tests" / "golden_packets.txt")
+                   .read_text().splitlines() if line.startswith("run_auth "))
 
 
 def key_file(tmp_path, text=KEY_HEX, mode=0o600, name="link.key"):
@@ -55,29 +52,18 @@ def test_an_authenticated_command_is_148_bytes_with_the_tag_before_the_crc():
     cmd = Command(seq=7, mode=Mode.RUN, wrench=(0.5, -0.25, -10.0, 0.01, -0.02, 0.0), t_send_ns=123456789)
     data = encode_command(cmd, KEY, session=0x01020304)
     assert len(data) == COMMAND_AUTH_SIZE == COMMAND_SIZE + TAG_SIZE == 148
-    assert data[:128] == GOLDEN_AUTH  # header (length 148), flags byte 25 = 1, the body as unauthenticated
+    assert data == GOLDEN_AUTH
+    assert data[6] == 148 and data[25] == 1  # the length field, the flags byte
     # the tag: HMAC-SHA256 over the session (u32 LE) and bytes 0..127, first 16 bytes
     tag = hmac.new(KEY, struct.pack("<I", 0x01020304) + data[:128], hashlib.sha256).digest()[:16]
     assert data[128:144] == tag == command_tag(KEY, 0x01020304, data[:128])
     assert data[144:] == struct.pack("<I", zlib.crc32(data[:144]))
-    assert data.hex()[256:] == DOC_TAG_AND_CRC
     back = decode(data)
     assert back.tagged and back.seq == 7 and back.wrench == cmd.wrench
     assert tag_valid(KEY, 0x01020304, data)
     assert not tag_valid(KEY, 0x01020305, data)  # another session
     assert not tag_valid(bytes(32), 0x01020304, data)  # another key
     assert not decode(encode_command(cmd)).tagged
-
-
-#: Bytes 128..147 of the golden authenticated packet, as docs/protocol.md prints them.
-DOC_TAG_AND_CRC = "cf4abf928e0a459c9fb52daa130620d05fb7ebc8"
-
-
-def test_the_golden_authenticated_packet_is_the_one_in_the_spec():
-    from pathlib import Path
-
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "protocol.md").read_text()
-    assert DOC_TAG_AND_CRC[:32] in doc.replace(" ", "") and KEY_HEX in doc
 
 
 @pytest.mark.parametrize("edit, reason", [

@@ -226,6 +226,15 @@ static uint32_t urandom32(void *ctx)
     return v;
 }
 
+/* The core's watchdog and session timeout, logged as peg-robot-emulator logs a trip. */
+static void poll_watchdog(peg_core *core)
+{
+    if (peg_core_poll(core, now_ns())) {
+        fprintf(stderr, "emulator: watchdog: no command for %.1f ms: holding, wrench zeroed\n",
+                (double)(now_ns() - core->last_cmd_ns) / 1e6);
+    }
+}
+
 static const char *const STATE_NAMES[] = {"IDLE", "HOLDING", "MOVING", "READY", "RUNNING", "WATCHDOG_HOLD",
                                           "SAFE_STOPPED", "FAULT"};
 
@@ -302,10 +311,7 @@ int main(int argc, char **argv)
         tv.tv_sec = (time_t)(wait_ns / 1000000000ull);
         tv.tv_usec = (suseconds_t)((wait_ns % 1000000000ull) / 1000u);
         if (select(sock + 1, &readable, NULL, NULL, &tv) < 0 && errno != EINTR) break;
-        if (peg_core_poll(&core, now_ns())) {
-            fprintf(stderr, "emulator: watchdog: no command for %.1f ms: holding, wrench zeroed\n",
-                    (double)(now_ns() - core.last_cmd_ns) / 1e6);
-        }
+        poll_watchdog(&core);
         for (k = 0; k < PEG_RECEIVE_BUDGET; k++) {
             struct sockaddr_in from;
             socklen_t from_len = sizeof from;
@@ -318,31 +324,29 @@ int main(int argc, char **argv)
             src.ip = ntohl(from.sin_addr.s_addr);
             src.port = ntohs(from.sin_port);
             act = peg_core_receive(&core, buf, (size_t)n, src, now_ns());
-            if (act == PEG_DO_MOVE) {
-                robot_place(&robot, core.start_pose);
-                peg_core_move_done(&core);
-            } else if (act == PEG_DO_RUN) {
-                int failed = robot_period(&robot, core.reference);
-                robot_sense(&robot, &sensors);
-                sensors.fault = failed;
-                peg_core_period_done(&core, &sensors);
-                if (core.state == PEG_FAULT) {
-                    memset(core.reference, 0, sizeof core.reference);
-                    robot_set_wrench(&robot, core.reference);
-                    fprintf(stderr, "emulator: controller fault (physics failure or penetration %.2f um)\n",
-                            sensors.penetration_um);
-                }
-            } else if (act == PEG_DO_REPLY) {
-                robot_set_wrench(&robot, core.reference);
-            }
             if (act != PEG_DO_NOTHING) {
+                int failed = 0;
+                if (act == PEG_DO_MOVE) {
+                    robot_place(&robot, core.start_pose);
+                    peg_core_move_done(&core);
+                } else if (act == PEG_DO_RUN) {
+                    failed = robot_period(&robot, core.reference);
+                }
+                robot_sense(&robot, &sensors); /* once: the checks and the reply read the same state */
+                sensors.fault = failed;
+                if (act == PEG_DO_RUN) {
+                    peg_core_period_done(&core, &sensors); /* a fault zeroes the reference */
+                    if (core.state == PEG_FAULT) {
+                        fprintf(stderr, "emulator: controller fault (physics failure or penetration %.2f um)\n",
+                                sensors.penetration_um);
+                    }
+                }
+                robot_set_wrench(&robot, core.reference);
                 if (core.state == PEG_SAFE_STOPPED && before != PEG_SAFE_STOPPED) {
                     fprintf(stderr, "emulator: SAFE-STOP from the PC (state %s) %.1f ms after the last command: "
                                     "holding, wrench zeroed\n",
                             STATE_NAMES[before], (double)(now_ns() - last_before) / 1e6);
                 }
-                robot_sense(&robot, &sensors);
-                sensors.fault = 0;
                 if (peg_core_reply(&core, &sensors, now_ns(), reply, sizeof reply) == PEG_STATE_SIZE) {
                     struct sockaddr_in to;
                     memset(&to, 0, sizeof to);
@@ -352,10 +356,7 @@ int main(int argc, char **argv)
                     sendto(sock, reply, sizeof reply, 0, (struct sockaddr *)&to, sizeof to);
                 }
             }
-            if (peg_core_poll(&core, now_ns())) {
-                fprintf(stderr, "emulator: watchdog: no command for %.1f ms: holding, wrench zeroed\n",
-                        (double)(now_ns() - core.last_cmd_ns) / 1e6);
-            }
+            poll_watchdog(&core);
         }
     }
     close(sock);

@@ -82,16 +82,16 @@ class ControllerLimits:
     They are the backstop behind the PC's tighter :class:`SafetyConfig`."""
 
     configure: bool = False
-    max_force_n: float = GP8_RATED_FORCE_N
+    max_force_n: float = CONTROLLER_MAXIMA["max_force_n"]
     max_torque_nm: float = 5.0
-    max_force_rate_n_per_s: float = 5000.0
-    max_torque_rate_nm_per_s: float = 100.0
-    workspace_xy_mm: float = 50.0
-    max_tilt_deg: float = 10.0
-    workspace_z_min_mm: float = -30.0
-    workspace_z_max_mm: float = 50.0
-    max_measured_force_n: float = GP8_RATED_FORCE_N
-    max_measured_torque_nm: float = GP8_RATED_TORQUE_NM
+    max_force_rate_n_per_s: float = CONTROLLER_MAXIMA["max_force_rate_n_per_s"]
+    max_torque_rate_nm_per_s: float = CONTROLLER_MAXIMA["max_torque_rate_nm_per_s"]
+    workspace_xy_mm: float = CONTROLLER_MAXIMA["workspace_xy_mm"]
+    max_tilt_deg: float = CONTROLLER_MAXIMA["max_tilt_deg"]
+    workspace_z_min_mm: float = CONTROLLER_MAXIMA["workspace_z_min_mm"]
+    workspace_z_max_mm: float = CONTROLLER_MAXIMA["workspace_z_max_mm"]
+    max_measured_force_n: float = CONTROLLER_MAXIMA["max_measured_force_n"]
+    max_measured_torque_nm: float = CONTROLLER_MAXIMA["max_measured_torque_nm"]
 
     def values(self) -> dict:
         from peg_torchrl.robot.protocol import CONFIG_FIELDS

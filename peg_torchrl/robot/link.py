@@ -182,6 +182,7 @@ class ControllerLink:
         self._stop_seqs: set[int] = set()
         # the hold-on thread (hold_periods > 0): one lock for the socket, one condition for
         # the requests between the caller and the thread
+        self._pumping = bool(self.config.realtime and self.config.hold_periods)
         self._lock = threading.RLock()
         self._cv = threading.Condition()
         self._pump: Optional[threading.Thread] = None
@@ -339,8 +340,10 @@ class ControllerLink:
         thread, which keeps the 100 Hz schedule while the caller is late: it repeats the
         last RUN wrench for up to ``hold_periods`` periods (``stats.repeats``), then sends
         nothing, and the controller's watchdog holds the robot."""
+        if not self._pumping:  # the 100 Hz path without the thread: no locking at all
+            return self._exchange(mode, wrench, start_pose)
         self._raise_pending()
-        if self.config.realtime and self.config.hold_periods and mode == Mode.RUN:
+        if mode == Mode.RUN:
             return self._pumped_run(tuple(float(v) for v in wrench))
         self._disarm()
         with self._lock:
