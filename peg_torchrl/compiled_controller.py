@@ -27,10 +27,9 @@ from pathlib import Path
 from typing import Optional
 
 CONTROLLER_DIR = Path(__file__).resolve().parents[1] / "controller"
-#: backend -> (make target, binary): ``c`` the portable core with the MuJoCo robot;
-#: ``motoplus`` the YRC1000 application itself on a fake MotoPlus library backed by MuJoCo.
-TARGETS = {"c": ("sim", "peg-controller-sim"), "motoplus": ("motoplus-sim", "peg-motoplus-sim")}
-BINARY = TARGETS["c"][1]
+#: backend -> binary (``make sim motoplus-sim`` builds both): ``c`` the portable core with the
+#: MuJoCo robot; ``motoplus`` the YRC1000 application itself on a fake MotoPlus backed by MuJoCo.
+BINARIES = {"c": "peg-controller-sim", "motoplus": "peg-motoplus-sim"}
 
 
 class ControllerBuildError(RuntimeError):
@@ -58,9 +57,9 @@ def cache_dir() -> Path:
 
 
 def build(backend: str = "c") -> Path:
-    """The compiled controller of ``backend`` (:data:`TARGETS`), built now if this version of
+    """The compiled controller of ``backend`` (:data:`BINARIES`), built now if this version of
     its sources was not yet."""
-    target, binary_name = TARGETS[backend]
+    binary_name = BINARIES[backend]
     sources = _sources()
     mujoco_dir = _mujoco_dir()
     digest = hashlib.sha256(str(mujoco_dir).encode())
