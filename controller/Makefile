@@ -38,20 +38,20 @@ $(BUILD)/libpegcore.a: $(CORE) $(HEADERS) | $(BUILD)
 
 sim: $(BUILD)/peg-controller-sim
 
-$(BUILD)/peg-controller-sim: $(CORE) linux/sim_controller.c linux/sim_robot.c linux/sim_robot.h $(HEADERS) | $(BUILD)
+$(BUILD)/peg-controller-sim: $(CORE) linux/sim_controller.c linux/sim_robot.c linux/sim_robot.h linux/sim_cell.c linux/sim_cell.h $(HEADERS) | $(BUILD)
 	@test -n "$(MUJOCO_LIB)" || { echo "set MUJOCO_DIR to the mujoco package (libmujoco.so.*, include/)"; exit 2; }
 	$(CC) $(WARN) $(CFLAGS) -O2 -Iinclude -isystem $(MUJOCO_DIR)/include -DPEG_MAX_WATCHDOG_PERIODS=$(SIM_WATCHDOG_MAX)u \
-	    -o $@ $(CORE) linux/sim_controller.c linux/sim_robot.c $(MUJOCO_LIB) -Wl,-rpath,$(MUJOCO_DIR) -lm
+	    -o $@ $(CORE) linux/sim_controller.c linux/sim_robot.c linux/sim_cell.c $(MUJOCO_LIB) -Wl,-rpath,$(MUJOCO_DIR) -lm
 
 # The YRC1000 application itself (motoplus/peg_motoplus.c, unchanged) on a fake MotoPlus
 # library whose robot is the MuJoCo model (peg-robot-emulator backend=motoplus).
 motoplus-sim: $(BUILD)/peg-motoplus-sim
 
-$(BUILD)/peg-motoplus-sim: $(CORE) motoplus/peg_motoplus.c linux/fake_motoplus.c linux/sim_robot.c $(HEADERS) | $(BUILD)
+$(BUILD)/peg-motoplus-sim: $(CORE) motoplus/peg_motoplus.c linux/fake_motoplus.c linux/sim_robot.c linux/sim_cell.c $(HEADERS) | $(BUILD)
 	@test -n "$(MUJOCO_LIB)" || { echo "set MUJOCO_DIR to the mujoco package (libmujoco.so.*, include/)"; exit 2; }
 	$(CC) $(WARN) $(CFLAGS) -O2 -Iinclude -Imotoplus/fake -Ilinux -isystem $(MUJOCO_DIR)/include \
 	    -DPEG_PC_ADDRESS=0x7F000001u -DPEG_MOTOPLUS_DIAGNOSTICS -o $@ $(CORE) motoplus/peg_motoplus.c \
-	    linux/fake_motoplus.c linux/sim_robot.c $(MUJOCO_LIB) -Wl,-rpath,$(MUJOCO_DIR) -lpthread -lm
+	    linux/fake_motoplus.c linux/sim_robot.c linux/sim_cell.c $(MUJOCO_LIB) -Wl,-rpath,$(MUJOCO_DIR) -lpthread -lm
 
 # The core as a shared library with a C entry point for the Python property tests.
 harness: $(BUILD)/libpegharness.so

@@ -132,6 +132,38 @@ def command(binary: Path, model: Path, task, config, duration_s: Optional[float]
         args += ["--key-file", config.auth_key_file]
     if duration_s is not None:
         args += ["--duration-s", repr(float(duration_s))]
+    return args + cell_arguments(task, config, model)
+
+
+def cell_arguments(task, config, model: Path) -> list[str]:
+    """The ``--cell`` arguments of a non-ideal robot model (``task.robot``; none for the ideal
+    cell), with ``--model-wider`` when the clearance varies (the model 1 µm wider, written
+    beside ``model``). Domain randomisation is the simulation's: refused here."""
+    import dataclasses
+
+    robot = task.robot
+    if task.randomize.ranges():
+        raise ValueError(f"randomize={task.randomize.ranges()!r} is invalid with backend=c: expected none "
+                         "(domain randomisation is for training in simulation; give the compiled "
+                         "controller a robot model, task.robot)")
+    if robot.is_ideal():
+        return []
+    args = ["--cell", f"seed={int(config.cell_seed)}",
+            "--cell", f"period_s={float(task.episode.control_timestep_s)!r}",
+            "--cell", f"nominal_clearance_um={float(task.geometry.clearance_um)!r}"]
+    for f in dataclasses.fields(robot):
+        value = getattr(robot, f.name)
+        if value is None or value == f.default:
+            continue
+        text = f"{float(value[0])!r}:{float(value[1])!r}" if isinstance(value, list) else repr(float(value))
+        args += ["--cell", f"{f.name}={text}"]
+    if robot.clearance_range_um is not None:
+        from peg_torchrl.envs.config import SimTaskConfig
+        from peg_torchrl.envs.model import CLEARANCE_STEP_UM
+
+        wider = SimTaskConfig.from_overrides(base=task,
+                                             clearance_um=task.geometry.clearance_um + CLEARANCE_STEP_UM)
+        args += ["--model-wider", str(write_model(wider, model.with_name(model.stem + "-wider.mjb")))]
     return args
 
 
@@ -148,6 +180,10 @@ def motoplus_command(binary: Path, model: Path, task, config) -> list[str]:
             raise ValueError(f"{name}={value!r} is invalid with backend=motoplus: expected the default "
                              f"{getattr(defaults, name)!r} (the MotoPlus application's settings are "
                              "compile-time; use backend=c, or CONFIGURE for the limits)")
+    if not task.robot.is_ideal() or task.randomize.ranges():
+        raise ValueError("robot/randomize are invalid with backend=motoplus: expected the ideal cell "
+                         "(the fake MotoPlus steps its own 4 ms ticks; a robot model runs in backend=c "
+                         "or python)")
     if config.host != "127.0.0.1" or config.peer_host != "127.0.0.1":
         raise ValueError("backend=motoplus listens on 127.0.0.1 and takes commands from 127.0.0.1 only")
     return [str(binary), "--model", str(model), "--port", str(config.port),

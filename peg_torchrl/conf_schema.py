@@ -11,6 +11,7 @@ from hydra.core.config_store import ConfigStore
 from peg_torchrl import objectives
 from peg_torchrl.collection import configs as collection
 from peg_torchrl.cores import available_cores
+from peg_torchrl.envs.cell import RobotModelConfig
 from peg_torchrl.envs.hardware import HardwareEnvConfig
 from peg_torchrl.envs.torchrl_env import SimEnvConfig
 from peg_torchrl.evaluation.configs import EvalConfig
@@ -25,6 +26,8 @@ SCHEMAS = {
     (None, "train"): TrainConfig,
     ("env", "sim"): SimEnvConfig,
     ("env", "hardware"): HardwareEnvConfig,
+    # conf/env/robot/<preset>.yaml: ROBOT_PRESETS' values (peg_torchrl.envs.cell; a test keeps them equal)
+    ("env/robot", "model"): RobotModelConfig,
     ("model", "conv"): ConvModelConfig,
     ("model", "mlp"): MLPModelConfig,
     ("discriminator", "mlp"): DiscriminatorConfig,

@@ -104,6 +104,13 @@ def check_task(env: DictConfig, error: type[Exception] = ConfigError) -> None:
         cls(**task)
     except (ValueError, TypeError) as exc:
         raise error(f"env.task.{exc}" if " is invalid" in str(exc) else f"env.task: {exc}") from None
+    cell = {name: OmegaConf.to_container(env[name], resolve=True) for name in ("robot", "randomize")
+            if env.get(name) is not None}
+    if cell:  # env.robot / env.randomize (make_env's): the task they make, with their messages
+        try:
+            SimTaskConfig.from_overrides(**{**task, **cell})
+        except (ValueError, TypeError) as exc:
+            raise error(f"env.{exc}" if " is invalid" in str(exc) else f"env: {exc}") from None
 
 
 def largest_batch(cfg: DictConfig) -> int:

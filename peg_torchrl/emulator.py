@@ -41,10 +41,11 @@ import sys
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Optional
 
-from peg_torchrl.bounds import bounded, validate
+from peg_torchrl.bounds import bounded, require, validate
+from peg_torchrl.envs.cell import episode_key
 from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
 from peg_torchrl.robot.auth import load_key, tag_valid
 from peg_torchrl.robot.config import (
@@ -112,7 +113,9 @@ class EmulatorConfig:
     every command must be authenticated with (``docs/protocol.md``, "Authentication";
     ``None``: commands are not authenticated). ``reply_delay_s``: each answer leaves this
     long after its command arrived (a controller that reports at the end of its servo tick;
-    the spec allows up to one period).
+    the spec allows up to one period). ``cell_seed``: with a non-ideal cell (the task's
+    ``robot``/``randomize``), RESET ``n`` starts the episode keyed
+    :func:`~peg_torchrl.envs.cell.episode_key` ``(cell_seed, n)``.
     """
 
     host: str = "127.0.0.1"
@@ -129,6 +132,7 @@ class EmulatorConfig:
     workspace_z_max_mm: float = bounded(50.0, unit="mm")
     auth_key_file: Optional[str] = None
     reply_delay_s: float = bounded(0.0, ge=0, unit="s", note="after the command arrived")
+    cell_seed: int = bounded(0, ge=0, lt=2**63, integer=True)
 
     def reset_target_outside(self, pose) -> Optional[str]:
         """Why a RESET target (tip pose, hole frame) lies outside the controller's box, or None."""
@@ -140,6 +144,20 @@ class EmulatorConfig:
         if self.peer_host is not None:
             check_host("peer_host", self.peer_host)
         validate(self)
+
+
+def check_cell_latency(task: SimTaskConfig, watchdog_periods: int) -> None:
+    """A cell whose commands can come as late as the controller's watchdog time is refused: the
+    controller would hold on every late command. The latest is ``latency_periods`` (the
+    randomised high end when set) plus one period when commands can be late."""
+    robot, ranges = task.robot, task.randomize.ranges()
+    latency = max(robot.latency_periods, ranges.get("latency_periods", [0, 0])[1])
+    late = 1 if robot.late_probability > 0 or ranges.get("late_probability", [0, 0])[1] > 0 else 0
+    name = "randomize.latency_periods" if ranges.get("latency_periods", [0, 0])[1] > robot.latency_periods \
+        else "robot.latency_periods"
+    require(latency + late < watchdog_periods, name, latency,
+            f"0..{watchdog_periods - 1 - late} control periods: below the watchdog's {watchdog_periods} "
+            f"periods{' less the one a late command adds' if late else ''}")
 
 
 @dataclass
@@ -173,6 +191,7 @@ class RobotEmulator(Serving):
         self.task_config = sim
         # a copy: CONFIGURE changes this emulator's limits, never the caller's config
         self.config = replace(config) if config is not None else EmulatorConfig()
+        check_cell_latency(sim, self.config.watchdog_periods)
         self.env = load(config=self.task_config)
         self.physics = self.env.physics
         self.task = self.env.task
@@ -209,8 +228,12 @@ class RobotEmulator(Serving):
         if self._delay_ns and _SO_TIMESTAMPNS is not None:
             self.sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
             self._kernel_stamps = True
+        self.episodes = 0  #: RESETs so far (a non-ideal cell's episode number)
         with self.physics.reset_context():  # a defined pose before the first RESET
-            self.task.start_episode(self.physics, [0.0, 0.0, self.task_config.start.height_mm, 0, 0, 0])
+            self.task.start_episode(self.physics, [0.0, 0.0, self.task_config.start.height_mm, 0, 0, 0],
+                                    cell_key=episode_key(self.config.cell_seed, 0))
+        self._reading = self.task.readings(self.physics)  #: the sensors' last reading (pose, wrench)
+        self._reference = list(ZERO6)  #: the wrench the controller applies (its reference), N, N·m
 
     @property
     def address(self) -> tuple[str, int]:
@@ -248,7 +271,7 @@ class RobotEmulator(Serving):
         now = time.monotonic_ns()
         if self.state == ControllerState.RUNNING and now - last >= self.watchdog_ns:
             self.state = ControllerState.WATCHDOG_HOLD
-            self.physics.set_wrench_command(ZERO6)
+            self._zero_wrench()
             self.events.watchdog_trips_ns.append(now)
             self.counts["watchdog_trips"] += 1
             log.warning("emulator: watchdog: no command for %.1f ms: holding, wrench zeroed",
@@ -316,7 +339,7 @@ class RobotEmulator(Serving):
             self._last_cmd_seq = cmd.seq
             if self.state not in _LATCHED:
                 self.state = ControllerState.HOLDING
-            self.physics.set_wrench_command(ZERO6)
+            self._zero_wrench()
             c["start_link"] += 1
             log.info("emulator: link from %s:%d", *addr)
         elif self.peer is None:
@@ -361,7 +384,7 @@ class RobotEmulator(Serving):
         """Press the emulated emergency stop: hold, zero wrench, refuse RUN and RESET, and
         report ``ESTOP`` until :meth:`release_estop` (an operator on a real robot)."""
         self.estop = True
-        self.physics.set_wrench_command(ZERO6)
+        self._zero_wrench()
         log.warning("emulator: EMERGENCY STOP pressed")
 
     def release_estop(self) -> None:
@@ -378,7 +401,7 @@ class RobotEmulator(Serving):
             return
         if cmd.mode == Mode.RESET and self.config.reset_target_outside(cmd.start_pose) is not None:
             c["reset_refused"] += 1  # never moves there: holds, LIMIT_HIT in the reply
-            self.physics.set_wrench_command(ZERO6)
+            self._zero_wrench()
             self._limit_hit = True
             if self.state not in _LATCHED:
                 self.state = ControllerState.HOLDING
@@ -386,7 +409,11 @@ class RobotEmulator(Serving):
                         list(cmd.start_pose))
         elif cmd.mode == Mode.RESET:
             with self.physics.reset_context():
-                self.task.start_episode(self.physics, cmd.start_pose)
+                self.task.start_episode(self.physics, cmd.start_pose,
+                                        cell_key=episode_key(self.config.cell_seed, self.episodes))
+            self.episodes += 1
+            self._reading = self.task.readings(self.physics)
+            self._reference = list(ZERO6)
             self.steps = 0
             self._limit_hit = False
             self.state = ControllerState.READY
@@ -396,11 +423,11 @@ class RobotEmulator(Serving):
                 return
             self._run(cmd.wrench)
         elif cmd.mode == Mode.HOLD:
-            self.physics.set_wrench_command(ZERO6)
+            self._zero_wrench()
             if self.state not in _LATCHED:
                 self.state = ControllerState.HOLDING
         elif cmd.mode == Mode.SAFE_STOP:
-            self.physics.set_wrench_command(ZERO6)
+            self._zero_wrench()
             if self.state != ControllerState.SAFE_STOPPED:
                 now = time.monotonic_ns()
                 self.events.safe_stops_ns.append(now)
@@ -410,11 +437,16 @@ class RobotEmulator(Serving):
                             self.state.name, since)
             self.state = ControllerState.SAFE_STOPPED
         elif cmd.mode == Mode.STOP_LINK:
-            self.physics.set_wrench_command(ZERO6)
+            self._zero_wrench()
             log.info("emulator: link from %s:%d closed", *self.peer)
             self.peer = None
             if self.state not in _LATCHED:
                 self.state = ControllerState.IDLE
+
+    def _zero_wrench(self) -> None:
+        """Hold: the reference and the applied wrench zero at once."""
+        self.physics.set_wrench_command(ZERO6)
+        self._reference = list(ZERO6)
 
     def _run(self, wrench) -> None:
         """One control period with ``wrench``, exactly as the simulated env steps."""
@@ -424,10 +456,12 @@ class RobotEmulator(Serving):
         self._limit_hit = clamped != list(wrench)
         if self._limit_hit:
             self.counts["limit_hit"] += 1
-        self.physics.set_wrench_command(clamped)
+        self.task.apply_command(self.physics, clamped)
+        self._reference = clamped  # reported as applied (a cell's latency and lag act after it)
         self.max_abs_applied = [max(m, abs(w)) for m, w in zip(self.max_abs_applied, clamped)]
         self.physics.step(self.n_substeps)
         self.task.after_step(self.physics)
+        self._reading = self.task.readings(self.physics)
         self.steps += 1
         self.state = ControllerState.FAULT if self.task.physics_error else ControllerState.RUNNING
         if self.task.physics_error:
@@ -458,8 +492,8 @@ class RobotEmulator(Serving):
 
     def _reply(self, cmd: Command, addr, extra: Status = Status.NONE, detail: int = 0) -> None:
         self._seq = next_seq(self._seq)
-        p = self.physics
-        values = [*p.peg_pose(), *p.wrist_wrench(), *p.wrench_command(), self.task.penetration_um]
+        pose, wrench = self._reading
+        values = [*pose, *wrench, *self._reference, self.task.penetration_um]
         if not all(math.isfinite(v) for v in values):  # a failed simulation: report a fault
             values = [v if math.isfinite(v) else 0.0 for v in values]
             self.state = ControllerState.FAULT
@@ -505,9 +539,12 @@ class EmulatorAppConfig(EmulatorConfig):
     with the same task model as its robot; or ``motoplus``, the YRC1000 application itself
     on a fake MotoPlus library whose robot is that model, in real time
     (:mod:`peg_torchrl.compiled_controller`; built on first use, needs gcc and make).
+    ``robot``: a robot model preset for ``task.robot`` (``ideal``, ``yrc1000``; fields given as
+    ``task.robot.*`` win), the non-ideal cell the python and c backends emulate.
     """
 
     backend: str = bounded("python", choices=("python", "c", "motoplus"))
+    robot: Optional[str] = None
     clearance_um: Optional[float] = None
     task: SimTaskConfig = field(default_factory=SimTaskConfig)
     duration_s: Optional[float] = None
@@ -520,16 +557,18 @@ Runs the simulated peg-in-hole task behind the YRC1000 UDP protocol (docs/protoc
   peg-robot-emulator port=10040
   peg-robot-emulator port=10040 clearance_um=50 task.episode.time_limit_s=5
   peg-robot-emulator port=10040 backend=c      # the compiled C controller (controller/)
+  peg-robot-emulator port=10040 robot=yrc1000  # a non-ideal cell (docs/robustness.md)
 then, in another shell:
   peg-eval env=hardware env.host=127.0.0.1 env.port=10040
 
 SIGUSR1 presses / releases the emulated emergency stop; SIGINT/SIGTERM stop the emulator.
 
 keys: host, port (0: a free port), peer_host (null: any sender), watchdog_periods,
-robot_max_force_n, robot_max_torque_nm, session_timeout_s, workspace_xy_mm, workspace_z_min_mm,
+robot_max_force_n, robot_max_torque_nm, session_timeout_s, cell_seed, workspace_xy_mm, workspace_z_min_mm,
 workspace_z_max_mm, auth_key_file (a file with the pre-shared key), reply_delay_s (answer this
 long after each command arrived), backend (python; c: the compiled controller of
-controller/; motoplus: the YRC1000 application on a fake MotoPlus), clearance_um, task.<group>.<field>
+controller/; motoplus: the YRC1000 application on a fake MotoPlus), robot (a robot model:
+ideal, yrc1000; docs/robustness.md), clearance_um, task.<group>.<field>
 (as env.task.* of env=sim), duration_s, log_level.
 """
 
@@ -548,6 +587,13 @@ def parse_args(argv: list[str]) -> tuple[SimTaskConfig, EmulatorConfig, Emulator
     except OmegaConfBaseException as e:
         raise ValueError(f"bad override: {e}") from None
     task = app.task
+    if app.robot is not None:  # the preset, under the task.robot.* fields given
+        from peg_torchrl.envs.cell import RobotModelConfig, robot_model
+
+        preset, default = robot_model(app.robot), RobotModelConfig()
+        given = {f.name: getattr(task.robot, f.name) for f in fields(RobotModelConfig)
+                 if getattr(task.robot, f.name) != getattr(default, f.name)}
+        task = SimTaskConfig.from_overrides(base=task, robot={**asdict(preset), **given})
     if app.clearance_um is not None:
         task = SimTaskConfig.from_overrides(base=task, clearance_um=app.clearance_um)
     emu = EmulatorConfig(**{f.name: getattr(app, f.name) for f in fields(EmulatorConfig)})
@@ -569,6 +615,11 @@ def main(argv: Optional[list[str]] = None) -> int:
         print(f"peg-robot-emulator: {e}", file=sys.stderr)
         return 2
     logging.basicConfig(level=app.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        check_cell_latency(task, emu_cfg.watchdog_periods)
+    except ValueError as e:
+        print(f"peg-robot-emulator: {e}", file=sys.stderr)
+        return 2
     if app.backend in ("c", "motoplus"):
         from peg_torchrl.compiled_controller import ControllerBuildError, serve
 

@@ -23,7 +23,7 @@ PACKAGE = "peg_torchrl"
 #: Top-level subpackages / modules of ``peg_torchrl`` by layer, lowest first.
 LAYERS: list[tuple[str, ...]] = [
     # the robot link, and stdlib-only helpers every layer uses (config bounds, schemas)
-    ("robot", "bounds", "schema", "cores", "headless", "progress"),
+    ("robot", "bounds", "schema", "cores", "headless", "progress", "provenance"),
     ("envs", "emulator", "compiled_controller"),  # envs/hardware counts as envs
     ("config_checks",),         # a composed config's checks before torch is imported
     ("modules",),

@@ -135,7 +135,7 @@ def test_episode_rules():
 
 def test_task_config_is_the_contract_and_the_simulator_adds_its_groups():
     assert set(TaskConfig.groups()) == {"geometry", "actions", "start", "episode"}
-    assert set(SIMULATOR_GROUPS) == {"contact", "controller"}
+    assert set(SIMULATOR_GROUPS) == {"contact", "controller", "robot", "randomize"}
     sim = SimTaskConfig.from_overrides(friction=0.1, tilt_range_deg=1.0)
     assert sim.task() == TaskConfig.from_overrides(tilt_range_deg=1.0)
     with pytest.raises(ValueError, match=r"'friction' is a simulator setting \(contact.friction\)"):

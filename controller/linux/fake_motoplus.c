@@ -354,7 +354,7 @@ int main(int argc, char **argv)
     sigaddset(&stop, SIGINT);
     sigaddset(&stop, SIGTERM);
     pthread_sigmask(SIG_BLOCK, &stop, NULL); /* the task thread inherits the mask: main takes them */
-    robot_open(&robot, model, substeps, max_penetration_um);
+    robot_open(&robot, model, substeps, max_penetration_um, NULL, NULL);
     start[2] = height_mm;
     robot_place(&robot, start);
     start_ns = clock_ns();

@@ -57,10 +57,11 @@ static uint64_t now_ns(void)
 
 /* --- command line ------------------------------------------------------------------------ */
 typedef struct {
-    const char *model, *host, *peer, *key_file;
+    const char *model, *host, *peer, *key_file, *model_wider;
     int port, substeps;
     double duration_s, max_penetration_um, height_mm;
     peg_config cfg;
+    sim_cell cell;
 } options;
 
 static void usage(void)
@@ -69,7 +70,7 @@ static void usage(void)
                     "[--substeps N] [--period-us N] [--watchdog-periods N] [--max-force-n F] "
                     "[--max-torque-nm T] [--workspace-xy-mm X] [--workspace-z-min-mm Z] "
                     "[--workspace-z-max-mm Z] [--max-penetration-um P] [--height-mm H] [--key-file F] "
-                    "[--session-timeout-ms N] [--duration-s S]\n");
+                    "[--session-timeout-ms N] [--duration-s S] [--cell NAME=VALUE]... [--model-wider FILE.mjb]\n");
     exit(2);
 }
 
@@ -133,6 +134,7 @@ static void parse(int argc, char **argv, options *o)
     int i;
     memset(o, 0, sizeof *o);
     peg_config_defaults(&o->cfg);
+    cell_defaults(&o->cell);
     o->host = "127.0.0.1";
     o->peer = "127.0.0.1";
     o->port = 10040;
@@ -158,6 +160,13 @@ static void parse(int argc, char **argv, options *o)
         else if (strcmp(f, "--max-penetration-um") == 0) o->max_penetration_um = number(f, v);
         else if (strcmp(f, "--height-mm") == 0) o->height_mm = number(f, v);
         else if (strcmp(f, "--duration-s") == 0) o->duration_s = number(f, v);
+        else if (strcmp(f, "--model-wider") == 0) o->model_wider = v;
+        else if (strcmp(f, "--cell") == 0) {
+            if (cell_set(&o->cell, v) != 0) {
+                fprintf(stderr, "peg-controller-sim: --cell %s is invalid: expected NAME=VALUE of the robot model\n", v);
+                exit(2);
+            }
+        }
         else usage();
     }
     if (i != argc || o->model == NULL || o->port < 0 || o->port > 65535 || o->substeps < 1) usage();
@@ -169,6 +178,11 @@ static void parse(int argc, char **argv, options *o)
         o->cfg.peer_ip = ntohl(a.s_addr);
     }
     if (o->key_file != NULL) load_key(o->key_file, &o->cfg);
+    if (cell_check(&o->cell) != NULL) {
+        fprintf(stderr, "peg-controller-sim: --cell %s is invalid: outside its range (docs/robustness.md)\n",
+                cell_check(&o->cell));
+        exit(2);
+    }
 }
 
 /* --- counters in peg-robot-emulator's format ---------------------------------------------- */
@@ -261,7 +275,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "peg-controller-sim: %s is invalid: outside the controller's compile-time maxima\n", bad);
         return 2;
     }
-    robot_open(&robot, o.model, o.substeps, o.max_penetration_um);
+    robot_open(&robot, o.model, o.substeps, o.max_penetration_um, &o.cell, o.model_wider);
     start_pose[2] = o.height_mm;
     robot_place(&robot, start_pose); /* a defined pose before the first RESET */
     memset(&sensors, 0, sizeof sensors);
@@ -332,7 +346,10 @@ int main(int argc, char **argv)
                 } else if (act == PEG_DO_RUN) {
                     failed = robot_period(&robot, core.reference);
                 }
-                robot_sense(&robot, &sensors); /* once: the checks and the reply read the same state */
+                if (act == PEG_DO_MOVE || act == PEG_DO_RUN) {
+                    /* once per period: the checks and the reply read the same reading */
+                    robot_sense(&robot, &sensors);
+                }
                 sensors.fault = failed;
                 if (act == PEG_DO_RUN) {
                     peg_core_period_done(&core, &sensors); /* a fault zeroes the reference */

@@ -22,7 +22,8 @@ static int must_id(const mjModel *m, int type, const char *name)
     return id;
 }
 
-void robot_open(sim_robot *r, const char *path, int substeps, double max_penetration_um)
+void robot_open(sim_robot *r, const char *path, int substeps, double max_penetration_um, sim_cell *cell,
+                const char *wider_path)
 {
     char name[64];
     int i;
@@ -46,6 +47,10 @@ void robot_open(sim_robot *r, const char *path, int substeps, double max_penetra
     }
     r->substeps = substeps;
     r->max_penetration_um = max_penetration_um;
+    if (cell != NULL && cell->active) {
+        r->cell = cell;
+        cell_open(cell, r->m, wider_path, r->wrench_ctrl);
+    }
 }
 
 static void read_warnings(const sim_robot *r, int out[3])
@@ -81,7 +86,7 @@ static double penetration_um(const sim_robot *r)
     return (c[0] > 0 && depth > 0.0) ? depth : 0.0;
 }
 
-void robot_sense(const sim_robot *r, peg_sensors *s)
+void robot_sense(sim_robot *r, peg_sensors *s)
 {
     int i;
     robot_pose(r, s->pose);
@@ -90,6 +95,7 @@ void robot_sense(const sim_robot *r, peg_sensors *s)
         s->wrench[3 + i] = -r->d->sensordata[r->torque_adr + i];
     }
     s->penetration_um = penetration_um(r);
+    if (r->cell != NULL) cell_observe(r->cell, s->pose, s->wrench, r->d->site_xmat + 9 * r->tip);
 }
 
 void robot_set_wrench(sim_robot *r, const double w[6])
@@ -109,10 +115,15 @@ static void forward_without_actuation(sim_robot *r)
 }
 
 /* The task's start_episode: the tip at pose, at rest, springs centred there. */
-void robot_place(sim_robot *r, const double pose[6])
+void robot_place(sim_robot *r, const double commanded[6])
 {
-    double q[NJ];
+    double q[NJ], pose[6];
     int i, k;
+    memcpy(pose, commanded, sizeof pose);
+    if (r->cell != NULL) { /* the first placement (before any RESET) and the first RESET are episode 0 */
+        cell_start(r->cell, r->m, r->episodes > 0 ? r->episodes - 1 : 0, commanded, pose);
+    }
+    r->episodes++;
     for (i = 0; i < 3; i++) {
         q[i] = pose[i] * 1e-3;
         q[3 + i] = pose[3 + i] * PI / 180.0;
@@ -144,19 +155,22 @@ int robot_period(sim_robot *r, const double w[6])
 
 void robot_close(sim_robot *r)
 {
+    if (r->cell != NULL) cell_close(r->cell);
     mj_deleteData(r->d);
     mj_deleteModel(r->m);
     r->d = NULL;
     r->m = NULL;
 }
 
-int robot_steps(sim_robot *r, const double w[6], int n)
+int robot_steps(sim_robot *r, const double commanded[6], int n)
 {
     int i, now[3], failed = 0;
-    double sum = 0.0;
+    double sum = 0.0, w[6];
+    memcpy(w, commanded, sizeof w);
+    if (r->cell != NULL) cell_command(r->cell, commanded, w);
     robot_set_wrench(r, w);
     for (i = 0; i < 6; i++) {
-        if (fabs(w[i]) > r->max_abs_applied[i]) r->max_abs_applied[i] = fabs(w[i]);
+        if (fabs(commanded[i]) > r->max_abs_applied[i]) r->max_abs_applied[i] = fabs(commanded[i]);
     }
     for (i = 0; i < n; i++) {
         mj_step(r->m, r->d);

@@ -6,6 +6,7 @@
 #include <mujoco/mujoco.h>
 
 #include "peg/core.h"
+#include "sim_cell.h"
 
 #define NJ 6
 
@@ -21,15 +22,21 @@ typedef struct {
     double max_penetration_um;
     int warnings[3];
     double max_abs_applied[6];
+    sim_cell *cell; /* the non-ideal cell, or NULL */
+    uint64_t episodes; /* robot_place calls after the first (a cell's episode number) */
 } sim_robot;
 
-/* Load the model (exits with a message when it cannot). */
-void robot_open(sim_robot *r, const char *path, int substeps, double max_penetration_um);
+/* Load the model (exits with a message when it cannot); cell: a non-ideal cell (cell_set
+ * done; wider_path its model 1 um wider when the clearance varies) or NULL. */
+void robot_open(sim_robot *r, const char *path, int substeps, double max_penetration_um, sim_cell *cell,
+                const char *wider_path);
 void robot_close(sim_robot *r);
-/* The task's start_episode: the tip at pose (mm, deg), at rest, springs centred there. */
+/* The task's start_episode: the tip at pose (mm, deg), at rest, springs centred there (with
+ * a cell: its next episode, the pose in the estimated hole frame). */
 void robot_place(sim_robot *r, const double pose[6]);
-/* Pose (mm, deg), wrist wrench (N, N m) and penetration (µm) now. */
-void robot_sense(const sim_robot *r, peg_sensors *s);
+/* Pose (mm, deg), wrist wrench (N, N m) and penetration (µm) now: one reading of the sensors
+ * (with a cell, their errors; once per control period). */
+void robot_sense(sim_robot *r, peg_sensors *s);
 void robot_set_wrench(sim_robot *r, const double w[6]);
 /* n substeps with the applied wrench w; 1 when the physics failed. */
 int robot_steps(sim_robot *r, const double w[6], int n);

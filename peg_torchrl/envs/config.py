@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from peg_torchrl.bounds import bounded, from_mapping, require, validate
+from peg_torchrl.envs.cell import RandomizeConfig, RobotModelConfig, robot_model
 
 #: Clearance presets (hole width minus peg width), µm.
 CLEARANCE_PRESETS_UM = (3.0, 6.0, 10.0, 25.0, 50.0, 100.0)
@@ -223,6 +224,8 @@ class _GroupedConfig:
                     raise ValueError(
                         f"start={value!r} is invalid: expected a mapping or one of {sorted(START_PRESETS)}")
                 value = START_PRESETS[value]
+            if key == "robot" and isinstance(value, str):
+                value = robot_model(value)
             if key in groups_cls:
                 if isinstance(value, groups_cls[key]):
                     value = dataclasses.asdict(value)
@@ -272,14 +275,25 @@ class TaskConfig(_GroupedConfig):
 class SimTaskConfig(TaskConfig):
     """The task as MuJoCo simulates it: the :class:`TaskConfig` contract plus the simulator
     (``contact``: timestep, contact and solver settings; ``controller``: the simulated
-    transimpedance controller's gains and the wrist's inertia). What ``env=sim``,
+    transimpedance controller's gains and the wrist's inertia; ``robot``: the non-ideal cell,
+    :class:`~peg_torchrl.envs.cell.RobotModelConfig`, ideal by default; ``randomize``: its
+    domain randomisation, :class:`~peg_torchrl.envs.cell.RandomizeConfig`). What ``env=sim``,
     :func:`~peg_torchrl.envs.load` and the controller emulator take."""
 
     contact: ContactConfig = field(default_factory=ContactConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    robot: RobotModelConfig = field(default_factory=RobotModelConfig)
+    randomize: RandomizeConfig = field(default_factory=RandomizeConfig)
 
     def __post_init__(self) -> None:
+        if isinstance(self.robot, str):
+            self.robot = robot_model(self.robot)
         super().__post_init__()
+        width_um = 1000.0 * self.geometry.peg_width_mm
+        for name, r in (("robot.clearance_range_um", self.robot.clearance_range_um),
+                        ("randomize.clearance_um", self.randomize.clearance_um)):
+            if r is not None:
+                require(r[1] < width_um, name, r, f"[low, high] below {width_um:g} µm (the peg width)")
         c, e = self.contact, self.episode
         steps = e.control_timestep_s / c.timestep_s
         require(abs(steps - round(steps)) < 1e-6, "contact.timestep_s", c.timestep_s,

@@ -240,6 +240,66 @@ def _add_peg(root: mjcf.RootElement, config: SimTaskConfig) -> None:
         root.actuator.add("general", name=f"impedance_{name}", joint=name, gaintype="fixed",
                           biastype="affine", gainprm=[p], biasprm=[0.0, -p, -v],
                           ctrllimited=False)
+    lag = cell_lag_s(config)
     for name in JOINTS:
-        root.actuator.add("motor", name=f"wrench_{name}", joint=name, gear=[1.0],
-                          ctrllimited=False)
+        if lag is None:
+            root.actuator.add("motor", name=f"wrench_{name}", joint=name, gear=[1.0],
+                              ctrllimited=False)
+        else:  # the controller's lag: the applied wrench follows ctrl, exactly integrated per substep
+            root.actuator.add("general", name=f"wrench_{name}", joint=name, gear=[1.0], gaintype="fixed",
+                              gainprm=[1.0], biastype="none", dyntype="filterexact",
+                              dynprm=[max(lag, MIN_LAG_S)], actearly=True, ctrllimited=False)
+
+
+#: The smallest lag time constant the model takes, s: a filter of 0 is MuJoCo's mjMINVAL, and with
+#: ``actearly`` a lag far below the substep applies the target at once (exp(-dt/tau) = 0).
+MIN_LAG_S = 1e-12
+
+
+def cell_lag_s(config: SimTaskConfig):
+    """The wrench lag the model is built with, s, or ``None`` when the cell never lags (the
+    ideal model: plain motors)."""
+    robot, ranges = config.robot, config.randomize.ranges()
+    if robot.wrench_lag_s > 0 or "wrench_lag_s" in ranges:
+        return robot.wrench_lag_s
+    return None
+
+
+#: The compiled model's fields that move with the clearance (each affine in it).
+CLEARANCE_FIELDS = ("geom_pos", "geom_size", "geom_aabb", "geom_rbound", "bvh_aabb")
+
+
+class ModelVariation:
+    """Per-episode parts and controller values as compiled-model fields: the clearance (every
+    :data:`CLEARANCE_FIELDS` entry at the nominal clearance plus ``(c - c0)`` times its
+    gradient, from a second model 1 µm wider; exact but for ``geom_rbound``, a bounding radius
+    that is off by under 1 nm over ±10 µm), the friction (every geom's sliding friction)
+    and the wrench lag (the wrench actuators' filter time constant).
+
+    ``controller/linux/sim_cell.c`` does the same from the two ``.mjb`` files
+    :func:`~peg_torchrl.compiled_controller.write_model` writes.
+    """
+
+    def __init__(self, config: SimTaskConfig, model: mujoco.MjModel, clearance: bool):
+        self.clearance_um = config.geometry.clearance_um
+        self.base = {name: getattr(model, name).copy() for name in CLEARANCE_FIELDS} if clearance else {}
+        self.gradient = {}
+        if clearance:
+            wider = SimTaskConfig.from_overrides(base=config,
+                                                 clearance_um=self.clearance_um + CLEARANCE_STEP_UM)
+            other = mujoco.MjModel.from_xml_string(build_mjcf(wider).to_xml_string())
+            self.gradient = {name: (getattr(other, name) - self.base[name]) / CLEARANCE_STEP_UM
+                             for name in CLEARANCE_FIELDS}
+        self.wrench_ids = np.array([model.actuator(f"wrench_{j}").id for j in JOINTS])
+
+    def clearance_fields(self, clearance_um: np.ndarray) -> dict[str, np.ndarray]:
+        """Field -> ``(k, ...)`` values for clearances ``(k,)``, µm."""
+        d = np.asarray(clearance_um, dtype=np.float64).reshape(-1) - self.clearance_um
+        out = {}
+        for name, base in self.base.items():
+            out[name] = base[None] + d.reshape(-1, *([1] * base.ndim)) * self.gradient[name]
+        return out
+
+
+#: The clearance step of the gradient model, µm.
+CLEARANCE_STEP_UM = 1.0

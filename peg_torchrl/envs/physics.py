@@ -86,6 +86,10 @@ class PegInHolePhysics(mujoco.Physics):
     def _rpy_deg(self) -> tuple[float, float, float]:
         return rpy_deg(self.data.ptr.site_xmat[self._tip_id])
 
+    def tip_rotation(self) -> np.ndarray:
+        """The peg's rotation in the hole frame, a row-major matrix (9,) (a live view)."""
+        return self.data.ptr.site_xmat[self._tip_id]
+
     def peg_pose(self) -> np.ndarray:
         """[x, y, z (mm), roll, pitch, yaw (deg)] of the tip in the hole frame."""
         x, y, z = self.data.ptr.site_xpos[self._tip_id].tolist()

@@ -25,9 +25,10 @@ from mujoco import batch as mj_batch
 
 from peg_torchrl.cores import Workers, available_cores, resolve_workers  # noqa: F401 (re-exported)
 from peg_torchrl.envs.actions import WrenchMapping
+from peg_torchrl.envs.cell import CellModel, draw_episode_keys
 from peg_torchrl.envs.config import SimTaskConfig
 from peg_torchrl.envs.contract import RAW_OBS_SHAPES, EpisodeRules, depth_mm, simulation_rngs
-from peg_torchrl.envs.model import JOINTS, MM, build_mjcf
+from peg_torchrl.envs.model import JOINTS, MIN_LAG_S, MM, ModelVariation, build_mjcf
 from peg_torchrl.envs.physics import (
     FAILURE_WARNINGS,
     PegInHolePhysics,
@@ -118,6 +119,17 @@ class PegInHoleSimulations:
         self._flags = int(model.opt.disableflags)
         self._warnings = np.zeros((self.n, len(FAILURE_WARNINGS)), dtype=np.int64)
         self.mapping = WrenchMapping(config.actions, config.episode.control_timestep_s, n=self.n)
+        self.cell = CellModel(config.robot, config.randomize, self.n, config.episode.control_timestep_s,
+                              config.geometry.clearance_um, config.contact.friction)
+        self._commanded = np.zeros((self.n, 6))
+        self._cell_fields: dict[str, np.ndarray] = {}
+        if self.cell.active:
+            self._variation = ModelVariation(config, model, clearance=self.cell.varies["clearance_um"])
+            self._cell_fields = {name: b.expand(name) for name in self._variation.base}
+            if self.cell.varies["friction"]:
+                self._cell_fields["geom_friction"] = b.expand("geom_friction")
+            if self.cell.lags:
+                self._cell_fields["actuator_dynprm"] = b.expand("actuator_dynprm")
         self.rngs: list[np.random.RandomState] = simulation_rngs(None, self.n)
         self.observation = np.zeros((self.n, OBS_SIZE))
         self.reward = np.zeros(self.n)
@@ -142,10 +154,12 @@ class PegInHoleSimulations:
                              f"in 0..{self.n - 1}")
         return ids, ids
 
-    def reset(self, ids: Optional[Sequence[int]] = None) -> None:
+    def reset(self, ids: Optional[Sequence[int]] = None, cell_keys: Optional[Sequence[int]] = None) -> None:
         """Start a new episode in simulations ``ids`` (all when ``None``), as the dm_control
-        env's reset does: each draws its start pose then its wiggle state from its RNG; the
-        peg is placed at rest with its tip at the start pose, springs centred there."""
+        env's reset does: each draws its start pose, its wiggle state, then (a non-ideal cell)
+        its episode key from its RNG; the peg is placed at rest with its tip at the start pose,
+        springs centred there. ``cell_keys``: the episodes' keys instead of drawn ones (to
+        replay an emulator's episode, :func:`~peg_torchrl.envs.cell.episode_key`)."""
         rows, call = self._select(ids)
         sel = self._all[rows]
         if not sel.size:
@@ -155,6 +169,10 @@ class PegInHoleSimulations:
         rngs = [self.rngs[i] for i in sel]
         starts = np.array([self.config.start.draw(r) for r in rngs], dtype=np.float64).reshape(-1, 6)
         self.mapping.reset_many(rngs, rows)
+        if self.cell.active:
+            keys = draw_episode_keys(rngs) if cell_keys is None else np.asarray(cell_keys, dtype=np.uint64)
+            self._start_cell(rows, keys)
+            starts = self.cell.true_start(rows, starts)
         target_tip = starts[:, :3] * MM
         q = np.concatenate([target_tip, np.radians(starts[:, 3:])], axis=1)
         # With the rotation centre above the tip, a tilt moves the tip: correct once.
@@ -166,6 +184,7 @@ class PegInHoleSimulations:
         self._qvel[rows] = 0.0
         self._target_ctrl[rows] = q
         self._wrench_ctrl[rows] = 0.0
+        self._commanded[rows] = 0.0
         b.forward(call)
         self._warnings[rows] = self._warning_counts[rows]
         # dm_control's after_reset: forward with the actuators off (the first observation)
@@ -188,7 +207,9 @@ class PegInHoleSimulations:
         if not k:
             return
         randoms = self.rngs if call is None else [self.rngs[i] for i in call]
-        self._wrench_ctrl[rows] = self.mapping.map_many(actions, randoms, rows)
+        commanded = self.mapping.map_many(actions, randoms, rows)
+        self._commanded[rows] = commanded
+        self._wrench_ctrl[rows] = self.cell.command(rows, commanded) if self.cell.active else commanded
         raised = None
         try:
             self.batch.step(call, self.n_substeps, mujoco.mjtStage.mjSTAGE_NONE)
@@ -231,11 +252,36 @@ class PegInHoleSimulations:
         wrench = np.empty((k, 6))  # the load on the wrist: minus the sensor's reading
         np.negative(self._force[rows], out=wrench[:, :3])
         np.negative(self._torque[rows], out=wrench[:, 3:])
+        if self.cell.active:
+            self.cell.observe(rows, pose, wrench, xmat)
+            obs[rows, cols["pose"]] = pose
         obs[rows, cols["wrench"]] = wrench
         obs[rows, cols["depth"].start] = depth_mm(pose[:, 2])
-        obs[rows, cols["commanded_wrench"]] = self._wrench_ctrl[rows]
+        obs[rows, cols["commanded_wrench"]] = self._commanded[rows]
         obs[rows, cols["penetration_um"].start] = self.penetration_um[rows]
         obs[rows, cols["physics_error"].start] = self.physics_error[rows]
+
+    def _start_cell(self, rows, keys: np.ndarray) -> None:
+        """Draw the cell's episode values and write the parts and the lag into the model."""
+        cell = self.cell
+        cell.start(rows, keys)
+        fields = self._cell_fields
+        if cell.varies["clearance_um"]:
+            clearance = cell.episode_values(rows, "clearance_um")
+            for name, values in self._variation.clearance_fields(clearance).items():
+                fields[name][rows] = values
+        if "geom_friction" in fields:
+            fields["geom_friction"][rows, :, 0] = cell.episode_values(rows, "friction")[:, None]
+        if "actuator_dynprm" in fields:
+            lag = np.maximum(cell.episode_values(rows, "wrench_lag_s"), MIN_LAG_S)
+            fields["actuator_dynprm"][rows[:, None] if isinstance(rows, np.ndarray) else rows,
+                                      self._variation.wrench_ids, 0] = lag[:, None]
+
+    @property
+    def cell_values(self) -> np.ndarray:
+        """Each simulation's episode values of the cell ``(n, len(EPISODE_FIELDS))``
+        (:data:`~peg_torchrl.envs.cell.EPISODE_FIELDS`; zeros for an ideal cell)."""
+        return self.cell.values
 
     # --- readings beyond the observation ------------------------------------------------------
     def contact_normal_force_n(self) -> np.ndarray:

@@ -10,9 +10,10 @@ from dm_control.rl import control
 from dm_control.suite import base
 
 from peg_torchrl.envs.actions import WrenchMapping
+from peg_torchrl.envs.cell import CellModel, draw_episode_keys
 from peg_torchrl.envs.config import SimTaskConfig
 from peg_torchrl.envs.contract import EpisodeRules, raw_observation
-from peg_torchrl.envs.model import MM, build_mjcf
+from peg_torchrl.envs.model import MIN_LAG_S, MM, ModelVariation, build_mjcf
 from peg_torchrl.envs.physics import PegInHolePhysics
 
 
@@ -31,6 +32,9 @@ class PegInsertion(base.Task):
     ``physics_error`` 1.0 when the physics failed (the episode then ends, truncated).
 
     After an episode, :attr:`insertion_time_s` is the time to success (``None`` if none).
+    With a non-ideal cell (``config.robot``, ``config.randomize``), :attr:`cell` applies it
+    (:class:`~peg_torchrl.envs.cell.CellModel`): the pose and wrench are then readings, the
+    commanded wrench what was commanded, success judged on the true depth.
     """
 
     def __init__(self, config: SimTaskConfig, random=None):
@@ -45,18 +49,53 @@ class PegInsertion(base.Task):
         self.insertion_time_s: Optional[float] = None
         self.start_pose: Optional[np.ndarray] = None
         self._steps = 0
+        self.cell = CellModel(config.robot, config.randomize, 1, config.episode.control_timestep_s,
+                              config.geometry.clearance_um, config.contact.friction)
+        self._commanded = np.zeros(6)
+        self._variation: Optional[ModelVariation] = None
+        self.next_cell_key: Optional[int] = None  #: the next episode's key instead of a drawn one
         super().__init__(random=random)
 
     # --- episode ----------------------------------------------------------------------
     def initialize_episode(self, physics: PegInHolePhysics) -> None:
         rnd = self.random
-        self.start_episode(physics, self.config.start.draw(rnd))
+        pose = self.config.start.draw(rnd)
         self.wrench_mapping.reset(rnd)
+        key = draw_episode_keys([rnd])[0] if self.cell.active else None
+        self.start_episode(physics, pose, cell_key=key)
 
-    def start_episode(self, physics: PegInHolePhysics, start_pose) -> None:
+    def start_cell(self, physics: PegInHolePhysics, key) -> None:
+        """Draw the cell's values of an episode keyed ``key`` and write its parts and lag into
+        ``physics``' model (:meth:`start_episode` does it with a ``cell_key``)."""
+        cell = self.cell
+        cell.start(slice(None), np.array([key], dtype=np.uint64))
+        model = physics.model.ptr
+        if self._variation is None:
+            self._variation = ModelVariation(self.config, model, clearance=cell.varies["clearance_um"])
+        if cell.varies["clearance_um"]:
+            clearance = cell.episode_values(0, "clearance_um")
+            for name, values in self._variation.clearance_fields(clearance).items():
+                getattr(model, name)[:] = values[0]
+        if cell.varies["friction"]:
+            model.geom_friction[:, 0] = cell.episode_values(0, "friction")
+        if cell.lags:
+            model.actuator_dynprm[self._variation.wrench_ids, 0] = max(cell.episode_values(0, "wrench_lag_s"),
+                                                                       MIN_LAG_S)
+
+    def start_episode(self, physics: PegInHolePhysics, start_pose, cell_key=None) -> None:
         """Place the peg at ``start_pose`` [x, y, z (mm), roll, pitch, yaw (deg)] of the tip,
         at rest, springs centred there, no commanded wrench; clear the episode state. The
-        wiggle state is not touched (:meth:`initialize_episode` draws it next)."""
+        wiggle state is not touched. A non-ideal cell starts the episode keyed ``cell_key``
+        first (:attr:`next_cell_key` when set, else ``cell_key``; the start pose is then in
+        the estimated hole frame)."""
+        if self.cell.active:
+            if self.next_cell_key is not None:
+                cell_key, self.next_cell_key = self.next_cell_key, None
+            if cell_key is None:
+                raise ValueError("a non-ideal cell's episode needs a cell_key "
+                                 "(the task draws one per episode)")
+            self.start_cell(physics, cell_key)
+            start_pose = self.cell.true_start(slice(None), np.asarray(start_pose, dtype=np.float64)[None])[0]
         x, y, z, roll, pitch, yaw = (float(v) for v in start_pose)
         target_tip = np.array([x, y, z]) * MM
         q = np.concatenate([target_tip, np.radians([roll, pitch, yaw])])
@@ -69,6 +108,7 @@ class PegInsertion(base.Task):
         physics.data.ptr.qvel[:] = 0.0
         physics.set_impedance_target(q)
         physics.set_wrench_command(np.zeros(6))
+        self._commanded = np.zeros(6)
         physics.forward()
         physics.reset_failure_monitor()
         self.start_pose = physics.peg_pose()
@@ -81,7 +121,25 @@ class PegInsertion(base.Task):
         self._steps = 0
 
     def before_step(self, action, physics: PegInHolePhysics) -> None:
-        physics.set_wrench_command(self.wrench_mapping(action, self.random))
+        self.apply_command(physics, self.wrench_mapping(action, self.random))
+
+    def apply_command(self, physics: PegInHolePhysics, wrench) -> None:
+        """Command ``wrench`` [Fx, Fy, Fz (N), Mx, My, Mz (N·m)] for the next control period,
+        through the cell's controller when it is not ideal."""
+        self._commanded = np.array(wrench, dtype=np.float64)
+        if self.cell.active:
+            wrench = self.cell.command(slice(None), self._commanded[None])[0]
+        physics.set_wrench_command(wrench)
+
+    def readings(self, physics: PegInHolePhysics) -> tuple[np.ndarray, np.ndarray]:
+        """The pose [mm, deg] and wrench [N, N·m] as the cell reads them now (the true ones
+        for an ideal cell). Each call is one reading of the sensors."""
+        pose, wrench = physics.peg_pose(), physics.wrist_wrench()
+        if self.cell.active:
+            pose, wrench = pose[None], wrench[None]
+            self.cell.observe(slice(None), pose, wrench, physics.tip_rotation()[None])
+            pose, wrench = pose[0], wrench[0]
+        return pose, wrench
 
     def after_step(self, physics: PegInHolePhysics) -> None:
         rules = self.rules
@@ -99,8 +157,8 @@ class PegInsertion(base.Task):
         return self.wrench_mapping.action_spec()
 
     def get_observation(self, physics: PegInHolePhysics) -> collections.OrderedDict:
-        return raw_observation(physics.peg_pose(), physics.wrist_wrench(), physics.wrench_command(),
-                               self.penetration_um, self.physics_error)
+        pose, wrench = self.readings(physics)
+        return raw_observation(pose, wrench, self._commanded, self.penetration_um, self.physics_error)
 
     def get_reward(self, physics) -> float:
         return float(self.rules.reward(self.success))

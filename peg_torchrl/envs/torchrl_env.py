@@ -17,9 +17,11 @@ from typing import Any, Optional
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Unbounded
 from torchrl.envs import EnvBase
 
 from peg_torchrl.envs.actions import N_ACTIONS
+from peg_torchrl.envs.cell import EPISODE_FIELDS, RandomizeConfig, RobotModelConfig
 from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
 from peg_torchrl.envs.contract import RAW_OBS_SHAPES, seeded_rng, simulation_rngs
 from peg_torchrl.envs.factory import ENV_BOUNDS, build_task_env
@@ -43,9 +45,10 @@ class PegInHoleEnv(EnvBase):
             the same for any value.
 
     Observations are float32 copies of the task's observations (``pose`` mm/deg,
-    ``wrench`` N/N·m, ...); the action is a one-hot of the paper's 4 actions, or the
-    6-vector wrench in ``mode="wrench"``. ``terminated`` on success, ``truncated`` at the
-    time limit or on a physics error.
+    ``wrench`` N/N·m, ...), and with a non-ideal cell ``cell``, the episode's cell values
+    (float64, :data:`~peg_torchrl.envs.cell.EPISODE_FIELDS`); the action is a one-hot of the
+    paper's 4 actions, or the 6-vector wrench in ``mode="wrench"``. ``terminated`` on success,
+    ``truncated`` at the time limit or on a physics error.
     """
 
     def __init__(self, config: SimTaskConfig, num_envs: Optional[int] = None,
@@ -64,6 +67,10 @@ class PegInHoleEnv(EnvBase):
         self._flag_shape = (*self.batch_size, 1)
         for name, spec in make_specs(config.actions, self.batch_size, self.device).items():
             setattr(self, name, spec)
+        self._cell_shape = (*self.batch_size, len(EPISODE_FIELDS))
+        if self.simulations.cell.active:  # what the episode's cell is: its data can be sliced by it
+            self.observation_spec["cell"] = Unbounded(shape=self._cell_shape, dtype=torch.float64,
+                                                      device=self.device)
         self._set_seed(seed)
 
     # --- access to the simulations --------------------------------------------------
@@ -95,7 +102,10 @@ class PegInHoleEnv(EnvBase):
 
     def _obs_td(self) -> dict:
         obs = torch.from_numpy(self.simulations.observation.astype(np.float32))
-        return {key: obs[:, cols].reshape(shape) for key, cols, shape in self._columns}
+        out = {key: obs[:, cols].reshape(shape) for key, cols, shape in self._columns}
+        if self.simulations.cell.active:
+            out["cell"] = torch.from_numpy(self.simulations.cell_values.copy()).reshape(self._cell_shape)
+        return out
 
     def _flags(self, values: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(values.copy()).reshape(self._flag_shape)
@@ -162,6 +172,8 @@ def make_env(
     eps: float = DEFAULT_EPS,
     history: int = DEFAULT_HISTORY,
     obs_keys: Sequence[str] = ("pose", "wrench"),
+    robot: Optional[RobotModelConfig | dict | str] = None,
+    randomize: Optional[RandomizeConfig | dict] = None,
     transforms: bool = True,
     device: str = "cpu",
     **overrides: Any,
@@ -179,6 +191,11 @@ def make_env(
         window, eps: windowed LayerNorm length (steps) and epsilon.
         history: number of previous actions in ``action_history``.
         obs_keys: raw observation keys that go through the windowed LayerNorm.
+        robot: the cell's robot model (``env/robot``: a preset name of
+            :data:`~peg_torchrl.envs.cell.ROBOT_PRESETS`, a mapping or a
+            :class:`~peg_torchrl.envs.cell.RobotModelConfig`); ``None`` keeps ``task``'s.
+        randomize: domain randomisation ranges (``env.randomize``,
+            :class:`~peg_torchrl.envs.cell.RandomizeConfig`); ``None`` keeps ``task``'s.
         transforms: ``False`` returns the bare :class:`PegInHoleEnv`.
         **overrides: task fields or groups on top of ``task`` (``friction=0.2``).
 
@@ -191,6 +208,10 @@ def make_env(
     def make_raw(config: SimTaskConfig, device: str) -> PegInHoleEnv:
         return PegInHoleEnv(config, num_envs=num_envs, seed=seed, device=device, workers=workers)
 
+    if robot is not None:
+        overrides["robot"] = robot
+    if randomize is not None:
+        overrides["randomize"] = randomize
     return build_task_env(make_raw, SimTaskConfig, clearance_um=clearance_um, task=task, window=window,
                           eps=eps, history=history, obs_keys=obs_keys, transforms=transforms, device=device,
                           **overrides)
@@ -199,5 +220,7 @@ def make_env(
 #: ``env=sim``: the arguments of :func:`make_env`, with its defaults.
 SimEnvConfig = signature_config(
     make_env, name="SimEnvConfig", path="peg_torchrl.envs.make_env",
-    fields=("clearance_um", "task", "num_envs", "workers", "window", "eps", "history", "obs_keys"),
-    types={"task": SimTaskConfig}, bounds=ENV_BOUNDS)  # workers: resolve_workers, against the run's batches
+    fields=("clearance_um", "task", "num_envs", "workers", "window", "eps", "history", "obs_keys", "robot",
+            "randomize"),
+    types={"task": SimTaskConfig, "robot": RobotModelConfig, "randomize": RandomizeConfig},
+    bounds=ENV_BOUNDS)  # workers: resolve_workers, against the run's batches

@@ -31,6 +31,8 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import step_mdp
 
+from peg_torchrl.envs.cell import EPISODE_FIELDS
+
 #: A failed episode whose tip descended less than this (mm) in its last
 #: :data:`JAM_WINDOW_S` is a jam (the same rule as ``benchmarks/fidelity.py``).
 JAM_PROGRESS_MM = 0.02
@@ -98,6 +100,8 @@ class EpisodeResult:
     max_wrist_force_n: Optional[float] = None
     max_contact_force_n: Optional[float] = None   #: ``None`` where the env has no physics
     trace: Optional[dict] = field(default=None, repr=False)  #: per-step arrays (TRACE_KEYS)
+    #: a non-ideal cell's values of the episode by name (``peg_torchrl.envs.cell.EPISODE_FIELDS``)
+    cell: Optional[dict] = None
 
     @property
     def jam(self) -> bool:
@@ -275,6 +279,7 @@ def run_episodes(
     tracing = [i < traces for i in range(n_sims)]   # does sim i's current episode keep a trace
     started_traces = sum(tracing)
     has_wrench = "wrench" in td.keys()
+    has_cell = "cell" in td.keys()
     if first_per_sim and n_episodes > n_sims:
         raise ValueError(f"n_episodes={n_episodes} is invalid with first_per_sim: expected at most the "
                          f"{n_sims} simulations of the env")
@@ -339,6 +344,7 @@ def run_episodes(
                     max_wrist_force_n=float(max_wrist[i]) if has_wrench else None,
                     max_contact_force_n=float(max_force[i]) if contact_forces is not None else None,
                     trace=trace,
+                    cell=dict(zip(EPISODE_FIELDS, flat(nxt, "cell")[i].tolist())) if has_cell else None,
                 )
                 max_pen[i] = max_wrist[i] = max_force[i] = 0.0
                 depth_hist[i], trace_rows[i] = [], []

@@ -1,0 +1,323 @@
+"""Robustness to a non-ideal cell (``env/robot``, docs/robustness.md): the scripted expert,
+the default GAIL policy, BC and GAIL trained with domain randomisation (the same 8 demos'
+seeds, the same 20 episodes), each on the same held-out starts under each factor of the
+cell alone at two levels and under the full ``yrc1000`` preset: success with its 95 %
+interval, mean insertion time, jams. Writes the results section of docs/robustness.md and
+docs/robustness.png (success and time against each factor) and prints the table.
+
+    python benchmarks/robustness.py                       # trains what is missing, 100 starts
+    python benchmarks/robustness.py --jobs 2 --episodes 100
+    python benchmarks/robustness.py --policies expert --conditions ideal yrc1000 --episodes 20
+
+Every (policy, condition) result is saved in ``outputs/benchmarks/robustness/evals/`` with
+the environment it was measured in (:func:`peg_torchrl.provenance.environment`), and reused
+only when its settings, the policy file and that environment are the same; the trained
+policies are ``peg-train`` runs in ``outputs/benchmarks/robustness/train/<policy>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "outputs" / "benchmarks" / "robustness"
+DOC = ROOT / "docs" / "robustness.md"
+BEGIN, END = "<!-- robustness.py: begin -->", "<!-- robustness.py: end -->"
+
+#: The F/T sensor's errors in the yrc1000 preset (its stress level: five times each).
+SENSOR = {"force_noise_n": 0.1, "torque_noise_nm": 0.005, "force_bias_n": 0.2, "torque_bias_nm": 0.01,
+          "force_drift_n_per_sqrt_s": 0.02, "torque_drift_nm_per_sqrt_s": 0.001, "force_resolution_n": 0.02,
+          "torque_resolution_nm": 0.001, "compensation_error_n": 0.1}
+#: The yrc1000 preset (peg_torchrl.envs.cell.ROBOT_PRESETS) as factors: a factor at
+#: "preset" is its value in the preset, at "stress" a harsher one; everything else ideal.
+FACTORS = {
+    "latency": ({"latency_periods": 1}, {"latency_periods": 3}),
+    "lag": ({"wrench_lag_s": 0.08}, {"wrench_lag_s": 0.2}),
+    "link jitter": ({"late_probability": 0.01}, {"late_probability": 0.1}),
+    "F/T sensor": (SENSOR, {k: 5 * v for k, v in SENSOR.items()}),
+    "pose resolution": ({"pose_resolution_um": 1.0, "angle_resolution_deg": 0.0001},
+                        {"pose_resolution_um": 10.0, "angle_resolution_deg": 0.01}),
+    "hole estimate": ({"hole_position_error_um": 50.0, "hole_angle_error_deg": 0.05},
+                      {"hole_position_error_um": 200.0, "hole_angle_error_deg": 0.2}),
+    "clearance": ({"clearance_range_um": [4.0, 8.0]}, {"clearance_range_um": [3.0, 12.0]}),
+    "friction": ({"friction_range": [0.04, 0.1]}, {"friction_range": [0.1, 0.3]}),
+}
+LEVELS = ("preset", "stress")
+
+
+def conditions() -> dict[str, dict]:
+    """Condition name -> robot model overrides (on the ideal cell)."""
+    out = {"ideal": {}, "yrc1000": "yrc1000"}
+    for factor, levels in FACTORS.items():
+        for level, robot in zip(LEVELS, levels):
+            out[f"{factor}: {level}"] = robot
+    return out
+
+
+#: The domain randomisation of ``gail_dr``: from the ideal cell to twice the preset, per episode.
+RANDOMIZE = {"latency_periods": [0, 2], "wrench_lag_s": [0.0, 0.16], "late_probability": [0.0, 0.02],
+             "force_noise_n": [0.0, 0.2], "torque_noise_nm": [0.0, 0.01], "force_bias_n": [0.0, 0.4],
+             "torque_bias_nm": [0.0, 0.02], "force_drift_n_per_sqrt_s": [0.0, 0.04],
+             "torque_drift_nm_per_sqrt_s": [0.0, 0.002], "force_resolution_n": [0.0, 0.04],
+             "torque_resolution_nm": [0.0, 0.002], "compensation_error_n": [0.0, 0.2],
+             "pose_resolution_um": [0.0, 2.0], "angle_resolution_deg": [0.0, 0.0002],
+             "hole_position_error_um": [0.0, 100.0], "hole_angle_error_deg": [0.0, 0.1],
+             "clearance_um": [4.0, 8.0], "friction": [0.04, 0.1]}
+
+
+def _list(value) -> str:
+    return "[" + ",".join(repr(v) for v in value) + "]"
+
+
+#: policy -> peg-train overrides (seed 0, defaults otherwise: 8 scripted demos, 20 episodes)
+TRAIN = {
+    "gail": ["algo=gail"],
+    "bc": ["algo=bc"],
+    # the same demos as the others (recorded in the ideal cell), its 20 episodes randomised
+    "gail_dr": ["algo=gail"] + [f"env.randomize.{k}={_list(v)}" for k, v in RANDOMIZE.items()],
+}
+POLICIES = ("expert", "gail", "bc", "gail_dr")
+LABELS = {"expert": "scripted expert", "gail": "GAIL (default)", "bc": "BC",
+          "gail_dr": "GAIL + randomisation"}
+
+
+def compose(overrides):
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_module
+
+    from peg_torchrl.conf_schema import register
+
+    register()
+    with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
+        return hydra_compose(config_name="config", overrides=overrides)
+
+
+def train_policy(name: str) -> str:
+    """The policy file of ``name``, trained now when its run has not finished."""
+    import torch
+
+    from peg_torchrl.trainers import train
+
+    torch.set_num_threads(1)
+    run_dir = OUT / "train" / name
+    policy = run_dir / "policy.pt"
+    if not policy.exists():
+        cfg = compose([*TRAIN[name], "seed=0", "progress=false", "env.workers=1"])
+        t0 = time.time()
+        train(cfg, run_dir)
+        print(f"trained {name} in {time.time() - t0:.0f} s: {run_dir}", flush=True)
+    return str(policy)
+
+
+def _digest(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def evaluate(policy: str, condition: str, robot, episodes: int, batch: int, policy_file: str = "",
+             traces: int = 0) -> dict:
+    """One (policy, condition): ``episodes`` held-out starts (``eval.seed`` of ``peg-train``)."""
+    import torch
+
+    from peg_torchrl.artifacts import load_eval_policy
+    from peg_torchrl.envs import ScriptedExpert, make_env
+    from peg_torchrl.evaluation.metrics import evaluate_policy
+    from peg_torchrl.provenance import environment
+
+    torch.set_num_threads(1)
+    seed = int(compose([]).eval.seed)
+    env = make_env(seed, num_envs=min(batch, episodes), workers=1, robot=robot)
+    actor = ScriptedExpert(seed=0).as_module() if policy == "expert" else load_eval_policy(policy_file).actor
+    t0 = time.time()
+    summary, results = evaluate_policy(env, actor, episodes, seed, traces=traces)
+    env.close()
+    out = {"policy": policy, "condition": condition, "robot": robot, "episodes": episodes, "seed": seed,
+           "policy_file": policy_file and str(Path(policy_file).relative_to(ROOT)),
+           "policy_sha256": policy_file and _digest(policy_file), "summary": summary.to_dict(),
+           "results": [r.to_dict() for r in results], "wall_s": time.time() - t0,
+           "environment": environment()}
+    traced = [dict(outcome=r.outcome, **{k: v.tolist() for k, v in r.trace.items()})
+              for r in results if r.trace is not None]
+    if traced:
+        out["traces"] = traced
+    return out
+
+
+def result_path(policy: str, condition: str) -> Path:
+    safe = condition.replace(": ", "_").replace(" ", "_").replace("/", "")
+    return OUT / "evals" / f"{policy}__{safe}.json"
+
+
+def saved(policy: str, condition: str, robot, episodes: int, policy_file: str):
+    """The saved result when its settings, policy file and environment are this one's."""
+    from peg_torchrl.provenance import environment
+
+    path = result_path(policy, condition)
+    if not path.exists():
+        return None
+    out = json.loads(path.read_text())
+    now = environment()
+    same_env = {k: v for k, v in out["environment"].items() if k not in ("dirty", "cores")} == \
+        {k: v for k, v in now.items() if k not in ("dirty", "cores")}
+    same = (out["robot"], out["episodes"], out["policy_sha256"]) == (
+        robot, episodes, policy_file and _digest(policy_file))
+    return out if same and same_env else None
+
+
+def write(out: dict) -> None:
+    path = result_path(out["policy"], out["condition"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(path)
+
+
+# --- the report -----------------------------------------------------------------------------------
+def cell(out: dict) -> str:
+    s = out["summary"]
+    lo, hi = s["success_ci95"]
+    return (f"{s['success_rate'] * 100:.0f} % [{lo * 100:.0f}, {hi * 100:.0f}], "
+            f"{s['insertion_time_mean_s']:.1f} s, {s['outcomes'].get('jam', 0)} jams")
+
+
+def success_time(out: dict) -> tuple[float, float]:
+    """Success rate and the mean insertion time of the successful episodes (s)."""
+    won = [r["duration_s"] for r in out["results"] if r["success"]]
+    return out["summary"]["success_rate"], (sum(won) / len(won) if won else math.nan)
+
+
+def report(results: dict, policies, names, episodes: int) -> str:
+    lines = [BEGIN, "", f"Measured with `python benchmarks/robustness.py --episodes {episodes}`; each cell: "
+             "success [95 % Wilson interval], mean insertion time (failures at the 30 s limit), jams, "
+             f"on the same {episodes} held-out starts (`eval.seed`).", ""]
+    lines.append("| condition | " + " | ".join(LABELS[p] for p in policies) + " |")
+    lines.append("|---" * (len(policies) + 1) + "|")
+    for name in names:
+        row = [cell(results[(p, name)]) if (p, name) in results else "n/a" for p in policies]
+        lines.append(f"| {name} | " + " | ".join(row) + " |")
+    lines += ["", "The `yrc1000` cell against the ideal one (the target: a randomisation-trained GAIL "
+              "policy at ≥ 95 % and ≤ 1.2× its ideal-cell time; time: the mean of the successes):", ""]
+    lines.append("| policy | ideal: success, time | yrc1000: success, time | time ratio |")
+    lines.append("|---|---|---|---|")
+    for p in policies:
+        if (p, "ideal") in results and (p, "yrc1000") in results:
+            (s0, t0), (s1, t1) = success_time(results[(p, "ideal")]), success_time(results[(p, "yrc1000")])
+            lines.append(f"| {LABELS[p]} | {s0 * 100:.0f} %, {t0:.2f} s | {s1 * 100:.0f} %, {t1:.2f} s | "
+                         f"{t1 / t0:.2f}× |")
+    lines += ["", "What breaks first (the factor whose stress level costs the most success):", ""]
+    for p in policies:
+        if (p, "ideal") not in results:
+            continue
+        base = results[(p, "ideal")]["summary"]["success_rate"]
+        drops = []
+        for factor in FACTORS:
+            key = (p, f"{factor}: stress")
+            if key in results:
+                drops.append((base - results[key]["summary"]["success_rate"], factor))
+        if drops:
+            drop, factor = max(drops)
+            lines.append(f"- {LABELS[p]}: {factor} (−{drop * 100:.0f} points at its stress level)")
+    envs = {json.dumps({k: v for k, v in r["environment"].items() if k != "cores"}, sort_keys=True)
+            for r in results.values()}
+    lines += ["", "Measured in: " + "; ".join(
+        ", ".join(f"{k} {v}" for k, v in json.loads(e).items()) for e in sorted(envs)), "", END]
+    return "\n".join(lines)
+
+
+def plot(results: dict, policies, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    labels = ["ideal", *[f"{f}\n{lv}" for f in FACTORS for lv in LEVELS], "yrc1000"]
+    keys = ["ideal", *[f"{f}: {lv}" for f in FACTORS for lv in LEVELS], "yrc1000"]
+    for p in policies:
+        s = [success_time(results[(p, k)])[0] * 100 if (p, k) in results else math.nan for k in keys]
+        t = [success_time(results[(p, k)])[1] if (p, k) in results else math.nan for k in keys]
+        axes[0].plot(range(len(keys)), s, "o-", label=LABELS[p])
+        axes[1].plot(range(len(keys)), t, "o-", label=LABELS[p])
+    axes[0].set_ylabel("success (%)")
+    axes[1].set_ylabel("insertion time of successes (s)")
+    axes[1].set_xticks(range(len(keys)), labels, rotation=60, fontsize=7)
+    axes[0].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def update_doc(section: str) -> None:
+    text = DOC.read_text()
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{DOC} has no {BEGIN} ... {END} section to write the results into")
+    head, rest = text.split(BEGIN, 1)
+    DOC.write_text(head + section + rest.split(END, 1)[1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    parser.add_argument("--conditions", nargs="+", default=None, help="condition names (default: all)")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--batch", type=int, default=25, help="simulations stepped together")
+    parser.add_argument("--jobs", type=int, default=2, help="processes")
+    parser.add_argument("--traces", type=int, default=3, help="episodes traced per result")
+    parser.add_argument("--no-doc", action="store_true", help="print only; leave docs/ as it is")
+    args = parser.parse_args()
+    table = conditions()
+    names = args.conditions or list(table)
+    unknown = [n for n in names if n not in table]
+    if unknown:
+        raise SystemExit(f"--conditions {unknown} are invalid: expected some of {list(table)}")
+    results = {}
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        running = {}
+        files = {"expert": ""}
+        for p in args.policies:
+            if p != "expert":
+                running[pool.submit(train_policy, p)] = ("train", p, None)
+
+        def queue(p):
+            for name in names:
+                old = saved(p, name, table[name], args.episodes, files[p])
+                if old is not None:
+                    results[(p, name)] = old
+                    continue
+                future = pool.submit(evaluate, p, name, table[name], args.episodes, args.batch, files[p],
+                                     args.traces)
+                running[future] = ("eval", p, name)
+
+        if "expert" in args.policies:
+            queue("expert")
+        while running:
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                kind, p, name = running.pop(future)
+                value = future.result()
+                if kind == "train":
+                    files[p] = value
+                    queue(p)
+                else:
+                    write(value)
+                    results[(p, name)] = value
+                    print(f"{LABELS[p]:22s} {name:24s} {cell(value)}  ({value['wall_s']:.0f} s)", flush=True)
+    section = report(results, args.policies, names, args.episodes)
+    print(section)
+    if not args.no_doc:
+        plot(results, args.policies, ROOT / "docs" / "robustness.png")
+        update_doc(section)
+        print(f"wrote {DOC} and docs/robustness.png", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

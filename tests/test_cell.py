@@ -1,0 +1,334 @@
+"""The non-ideal cell (peg_torchrl.envs.cell): each part does what its definition says, the
+ideal cell changes nothing, the dm_control task and the batched simulations agree bit for
+bit, the simulation, peg-robot-emulator and the compiled controller give one trajectory, and
+bad values are refused before any episode."""
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from peg_torchrl.emulator import EmulatorConfig, RobotEmulator
+from peg_torchrl.envs import ScriptedExpert, make_env
+from peg_torchrl.envs.cell import (
+    EPISODE_FIELDS,
+    ROBOT_PRESETS,
+    CellModel,
+    RandomizeConfig,
+    RobotModelConfig,
+    episode_key,
+    normals,
+    uniforms,
+)
+from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
+from peg_torchrl.envs.contract import RAW_KEYS, seeded_rng
+from peg_torchrl.envs.model import CLEARANCE_FIELDS, build_mjcf
+from peg_torchrl.envs.simulations import OBS_COLUMNS, PegInHoleSimulations
+from peg_torchrl.envs.task import load
+
+torch.set_num_threads(1)
+ROOT = Path(__file__).resolve().parents[1]
+TASK = dict(clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5)
+
+
+def sims(robot=None, randomize=None, n=1, seed=0, **task):
+    config = SimTaskConfig.from_overrides(**{**TASK, **task}, robot=robot or {}, randomize=randomize or {})
+    s = PegInHoleSimulations(config, n, 1)
+    s.rngs = [seeded_rng(seed + i) for i in range(n)]
+    return s
+
+
+def run(s, actions, **reset):
+    s.reset(**reset)
+    out = [s.observation.copy()]
+    for a in actions:
+        s.step(np.full(s.n, a))
+        out.append(s.observation.copy())
+    return np.array(out)
+
+
+# --- the generator ------------------------------------------------------------------------------
+def test_the_counter_based_numbers_are_uniform_normal_and_keyed():
+    keys = np.arange(1, 2001, dtype=np.uint64)
+    u = uniforms(keys, np.zeros(2000, dtype=np.uint64), 8)
+    assert 0.0 <= u.min() and u.max() < 1.0 and abs(u.mean() - 0.5) < 0.01
+    z = normals(keys, np.ones(2000, dtype=np.uint64), 8)
+    assert abs(z.mean()) < 0.02 and abs(z.std() - 1.0) < 0.02
+    assert np.array_equal(u, uniforms(keys, np.zeros(2000, dtype=np.uint64), 8))  # a function of its inputs
+    assert not np.array_equal(u[:, 0], uniforms(keys, np.ones(2000, dtype=np.uint64), 1)[:, 0])
+    assert episode_key(0, 0) != episode_key(0, 1) != episode_key(1, 0)
+
+
+# --- the ideal cell -----------------------------------------------------------------------------
+def test_the_ideal_cell_is_the_default_and_changes_nothing():
+    config = SimTaskConfig()
+    assert config.robot.is_ideal() and not config.randomize.ranges()
+    assert not CellModel(config.robot, config.randomize, 1, 0.01, 6.0, 0.06).active
+    assert build_mjcf(config).find("actuator", "wrench_slide_x").tag == "motor"  # no lag dynamics
+    env = make_env(0, **TASK)
+    assert "cell" not in env.observation_spec.keys()
+
+
+def test_the_robot_presets_in_python_and_yaml_are_equal():
+    for name, preset in ROBOT_PRESETS.items():
+        values = yaml.safe_load((ROOT / "conf" / "env" / "robot" / f"{name}.yaml").read_text()) or {}
+        values.pop("defaults", None)
+        assert RobotModelConfig(**values) == preset, name
+
+
+# --- each part ----------------------------------------------------------------------------------
+def test_latency_applies_the_command_of_latency_periods_ago():
+    s = sims({"latency_periods": 2})
+    s.reset()
+    sent = []
+    for a in (1, 3, 2, 0, 1):
+        s.step(np.array([a]))
+        sent.append(s._commanded[0].copy())
+        applied = s._wrench_ctrl[0]
+        expected = sent[-3] if len(sent) >= 3 else np.zeros(6)
+        assert np.array_equal(applied, expected)
+        assert np.array_equal(s.observation[0, OBS_COLUMNS["commanded_wrench"]], sent[-1])
+
+
+def test_a_late_command_holds_the_previous_one():
+    s = sims({"late_probability": 1.0})  # every command late: always the previous one
+    s.reset()
+    previous = np.zeros(6)
+    for a in (1, 3, 0, 2):
+        s.step(np.array([a]))
+        assert np.array_equal(s._wrench_ctrl[0], previous)
+        previous = s._commanded[0].copy()
+
+
+def test_the_lag_is_a_first_order_filter_of_the_target():
+    tau = 0.05
+    s = sims({"wrench_lag_s": tau})
+    s.reset()
+    s.step(np.array([1]))  # push: a step of -10 N in z
+    force = s.batch.bind("actuator_force")[0, s.model.actuator("wrench_slide_z").id]
+    t = s.config.episode.control_timestep_s
+    assert force == pytest.approx(-10.0 * (1 - np.exp(-t / tau)), rel=1e-9)
+
+
+def test_the_sensor_reading_has_its_bias_drift_noise_compensation_and_resolution():
+    n, steps = 200, 60
+    base = run(sims(n=n), [3] * steps)  # action 3: no push, no wiggle: the peg retracts, free
+    noisy = sims({"force_noise_n": 0.5, "torque_noise_nm": 0.01}, n=n)
+    diff = run(noisy, [3] * steps)[:, :, OBS_COLUMNS["wrench"]] - base[:, :, OBS_COLUMNS["wrench"]]
+    assert diff[..., :3].std() == pytest.approx(0.5, rel=0.05)
+    assert diff[..., 3:].std() == pytest.approx(0.01, rel=0.05)
+    biased = sims({"force_bias_n": 1.0}, n=n)
+    diff = run(biased, [3] * steps)[:, :, OBS_COLUMNS["wrench"]] - base[:, :, OBS_COLUMNS["wrench"]]
+    assert np.allclose(diff, diff[:1], atol=1e-9)  # one bias per episode
+    assert diff[0, :, :3].std() == pytest.approx(1.0, rel=0.15)
+    assert np.allclose(diff[..., 3:], 0.0, atol=1e-12)
+    drift = sims({"force_drift_n_per_sqrt_s": 1.0}, n=n)
+    diff = run(drift, [3] * steps)[:, :, OBS_COLUMNS["wrench"]] - base[:, :, OBS_COLUMNS["wrench"]]
+    assert np.all(diff[0] == 0.0)  # it starts at zero
+    t = steps * 0.01
+    assert diff[-1, :, :3].std() == pytest.approx(np.sqrt(t), rel=0.15)  # a random walk: std √t
+    quantised = sims({"force_resolution_n": 0.25, "torque_resolution_nm": 0.01}, n=4)
+    w = run(quantised, [1, 0, 2, 3] * 10)[:, :, OBS_COLUMNS["wrench"]]
+    assert np.allclose(w[..., :3] / 0.25, np.round(w[..., :3] / 0.25), atol=1e-9)
+    assert np.allclose(w[..., 3:] / 0.01, np.round(w[..., 3:] / 0.01), atol=1e-9)
+    comp = sims({"compensation_error_n": 2.0}, n=n)
+    diff = run(comp, [3])[0, :, OBS_COLUMNS["wrench"]] - base[0, :, OBS_COLUMNS["wrench"]]
+    assert diff[:, 2].std() == pytest.approx(2.0, rel=0.15)  # along the (nearly vertical) peg axis
+    assert np.abs(diff[:, :2]).max() < 2.0 * 6.0 * np.sin(np.radians(2.5))  # the tilt's share only
+
+
+def test_the_pose_is_read_against_the_hole_estimate_and_at_its_resolution():
+    s = sims({"hole_position_error_um": 50.0, "hole_angle_error_deg": 0.1, "pose_resolution_um": 1.0,
+              "angle_resolution_deg": 0.001}, n=50)
+    ideal = sims(n=50)
+    ideal.reset()
+    s.reset()
+    drawn = ideal.observation[:, OBS_COLUMNS["pose"]]  # the start the task drew (estimated frame)
+    read = s.observation[:, OBS_COLUMNS["pose"]]
+    assert np.allclose(read[:, :3], drawn[:, :3], atol=0.5e-3 + 1e-9)  # read as drawn, to the µm
+    # the angles add as joint angles, read back as roll-pitch-yaw: equal up to products of angles
+    assert np.allclose(read[:, 3:], drawn[:, 3:], atol=0.01)
+    assert np.allclose(read[:, :3] * 1e3, np.round(read[:, :3] * 1e3), atol=1e-6)
+    true_tip = 1e3 * s._tip_xpos  # mm: the true start is the drawn one plus the estimate's error
+    error = s.cell_values[:, [EPISODE_FIELDS.index(f"hole_error_{a}_um") for a in "xyz"]] * 1e-3
+    assert np.allclose(true_tip, drawn[:, :3] + error, atol=1e-9)
+    assert error.std() == pytest.approx(0.05, rel=0.3)
+
+
+def test_the_hole_angle_error_tilts_the_push():
+    s = sims({"hole_angle_error_deg": 1.0})
+    s.reset()
+    s.step(np.array([1]))
+    columns = [EPISODE_FIELDS.index(f"hole_error_{a}_deg") for a in ("roll", "pitch", "yaw")]
+    roll, pitch, yaw = s.cell_values[0, columns]
+    applied = s._wrench_ctrl[0, :3]
+    assert np.linalg.norm(applied) == pytest.approx(10.0)
+    # R = Rz Ry Rx applied to (0, 0, -10): its x and y follow the pitch and the roll
+    assert applied[0] == pytest.approx(-10.0 * np.cos(np.radians(roll)) * np.sin(np.radians(pitch))
+                                       * np.cos(np.radians(yaw)) - 10.0 * np.sin(np.radians(roll))
+                                       * np.sin(np.radians(yaw)), rel=1e-9)
+
+
+def test_the_parts_vary_per_episode_as_if_built_at_the_drawn_clearance_and_friction():
+    s = sims({"clearance_range_um": [40.0, 60.0], "friction_range": [0.02, 0.3]}, n=3)
+    s.reset()
+    for i in range(3):
+        c = s.cell_values[i, EPISODE_FIELDS.index("clearance_um")]
+        f = s.cell_values[i, EPISODE_FIELDS.index("friction")]
+        assert 40.0 <= c <= 60.0 and 0.02 <= f <= 0.3
+        config = SimTaskConfig.from_overrides(**{**TASK, "clearance_um": c})
+        built = mujoco.MjModel.from_xml_string(build_mjcf(config).to_xml_string())
+        model = s.batch.get_model(i)
+        for name in CLEARANCE_FIELDS:  # rbound (a bounding radius) is not affine: off by under 1 nm
+            atol = 1e-9 if name == "geom_rbound" else 1e-12
+            assert np.allclose(getattr(model, name), getattr(built, name), rtol=0, atol=atol), name
+        assert np.all(model.geom_friction[:, 0] == f)
+    assert len(set(s.cell_values[:, EPISODE_FIELDS.index("clearance_um")])) == 3
+
+
+# --- one definition: dm_control, the batch, the emulators --------------------------------------
+def test_the_dm_control_task_and_the_batch_agree_bit_for_bit_with_the_cell():
+    config = SimTaskConfig.from_overrides(**TASK, robot="yrc1000",
+                                          randomize={"latency_periods": [0, 2], "wrench_lag_s": [0.01, 0.1]})
+    env = load(config=config)
+    env.task._random = seeded_rng(4)
+    batch = PegInHoleSimulations(config, 1, 1)
+    batch.rngs = [seeded_rng(4)]
+    batch.reset()
+    ts = env.reset()
+    for a in [0, 1, 1, 2, 0, 3, 1] * 20:
+        batch.step(np.array([a]))
+        ts = env.step(a)
+        observation = np.concatenate([np.ravel(ts.observation[k]) for k in RAW_KEYS])
+        assert np.array_equal(batch.observation[0], observation)
+    assert np.array_equal(batch.cell_values[0], env.task.cell.values[0])
+
+
+def emulated_episode(port, seed=3):
+    from peg_torchrl.envs.hardware import make_hardware_env
+
+    env = make_hardware_env(seed, host="127.0.0.1", port=port, task=TaskConfig.from_overrides(**TASK),
+                            link=dict(realtime=False, watchdog_periods=100, reply_timeout_s=0.5))
+    try:
+        return env.rollout(300, ScriptedExpert(epsilon=0.3, seed=0).as_module(), break_when_any_done=True)
+    finally:
+        env.close()
+
+
+def replayed(td, robot, seed=3, cell_seed=0):
+    """The hardware rollout's actions replayed in the simulation with the emulator's episode key."""
+    s = sims(robot, seed=seed)
+    s.rngs = [seeded_rng(seed)]
+    return run(s, td["action"].argmax(-1).numpy().tolist(), cell_keys=[episode_key(cell_seed, 0)])[:, 0]
+
+
+#: the yrc1000 cell with this task's clearance varying: every part of the model at work
+CELL = {**dataclasses.asdict(ROBOT_PRESETS["yrc1000"]), "clearance_range_um": [45.0, 55.0]}
+CELL_ARGS = ("robot=yrc1000", "task.robot.clearance_range_um=[45,55]")
+
+
+def assert_same(td, ref):
+    assert bool(td["next", "terminated"][-1])  # the expert inserted through the cell
+    for key in ("pose", "wrench", "commanded_wrench"):
+        got = torch.cat([td[key][:1], td["next", key]]).numpy()
+        assert np.array_equal(got, ref[:len(got), OBS_COLUMNS[key]].astype(np.float32)), key
+
+
+def test_the_python_emulator_is_the_simulated_cell():
+    config = SimTaskConfig.from_overrides(**TASK, robot=CELL)
+    with RobotEmulator(config, EmulatorConfig(port=0, watchdog_periods=100)) as emu:
+        td = emulated_episode(emu.address[1])
+    assert_same(td, replayed(td, CELL))
+
+
+@pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
+                    reason="no C toolchain (.ci/run installs gcc and make)")
+def test_the_compiled_controller_is_the_simulated_cell():
+    from realtime_peers import emulator_process
+
+    overrides = ("clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5",
+                 "watchdog_periods=100", "backend=c", *CELL_ARGS)
+    with emulator_process(*overrides) as peer:
+        td = emulated_episode(peer.port)
+    assert_same(td, replayed(td, CELL))
+
+
+# --- data and bad input -------------------------------------------------------------------------
+def test_each_episode_records_the_cell_it_ran_with():
+    env = make_env(0, num_envs=2, robot={"latency_periods": 1}, randomize={"friction": [0.05, 0.2]}, **TASK)
+    td = env.rollout(5, ScriptedExpert().as_module())
+    cell = td["next", "cell"]
+    assert cell.shape == (2, 5, len(EPISODE_FIELDS)) and cell.dtype == torch.float64
+    friction = cell[..., EPISODE_FIELDS.index("friction")]
+    assert torch.all(friction == friction[:, :1]) and friction[0, 0] != friction[1, 0]
+    assert torch.all(cell[..., EPISODE_FIELDS.index("latency_periods")] == 1)
+
+
+def test_randomised_values_come_from_the_task_rng_and_cover_their_range():
+    s = sims(randomize={"latency_periods": [0, 3], "force_noise_n": [0.0, 0.4]}, n=400)
+    s.reset()
+    latency = s.cell_values[:, EPISODE_FIELDS.index("latency_periods")]
+    assert set(latency) == {0, 1, 2, 3}
+    noise = s.cell_values[:, EPISODE_FIELDS.index("force_noise_n")]
+    assert 0.0 <= noise.min() < 0.05 and 0.35 < noise.max() <= 0.4
+    again = sims(randomize={"latency_periods": [0, 3], "force_noise_n": [0.0, 0.4]}, n=400)
+    again.reset()
+    assert np.array_equal(again.cell_values, s.cell_values)  # seeded
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"robot": {"latency_periods": -1}}, "robot.latency_periods=-1 is invalid"),
+    ({"robot": {"force_noise_n": -0.1}}, "robot.force_noise_n=-0.1 is invalid"),
+    ({"robot": {"wrench_lag_s": -0.01}}, "robot.wrench_lag_s=-0.01 is invalid"),
+    ({"robot": {"friction_range": [0.3, 0.1]}},
+     "robot.friction_range=[0.3, 0.1] is invalid: expected [low, high] with low <= high"),
+    ({"randomize": {"force_bias_n": [-1, 1]}}, "randomize.force_bias_n=[-1.0, 1.0] is invalid"),
+    ({"randomize": {"late_probability": [0.5, 2]}}, "robot.late_probability=2.0 is invalid"),
+    ({"randomize": {"clearance_um": [8, 4]}}, "randomize.clearance_um=[8.0, 4.0] is invalid"),
+    ({"randomize": {"latency_periods": [0, 1.5]}}, "whole numbers"),
+    ({"robot": "abb"}, "robot='abb' is invalid: expected a mapping or one of ['ideal', 'yrc1000']"),
+])
+def test_bad_cell_values_are_refused_by_name(bad, message):
+    with pytest.raises(ValueError) as info:
+        SimTaskConfig.from_overrides(**bad)
+    assert message in str(info.value)
+
+
+def test_the_contract_of_the_robot_refuses_a_cell():
+    with pytest.raises(ValueError, match="simulator setting"):
+        TaskConfig.from_overrides(latency_periods=1)
+
+
+def test_a_latency_at_the_watchdog_time_is_refused_by_the_emulator():
+    late = SimTaskConfig.from_overrides(**TASK, robot={"latency_periods": 3})
+    with pytest.raises(ValueError, match=r"robot.latency_periods=3 is invalid: expected 0..2 control"):
+        RobotEmulator(late, EmulatorConfig(port=0, watchdog_periods=3))
+    jitter = SimTaskConfig.from_overrides(**TASK, robot={"latency_periods": 2, "late_probability": 0.01})
+    with pytest.raises(ValueError, match=r"expected 0..1 control periods"):
+        RobotEmulator(jitter, EmulatorConfig(port=0, watchdog_periods=3))
+    randomized = SimTaskConfig.from_overrides(**TASK, randomize={"latency_periods": [0, 5]})
+    with pytest.raises(ValueError, match=r"randomize.latency_periods=5 is invalid"):
+        RobotEmulator(randomized, EmulatorConfig(port=0, watchdog_periods=4))
+
+
+def test_the_compiled_controller_refuses_randomisation_and_motoplus_a_cell(tmp_path):
+    from peg_torchrl.compiled_controller import cell_arguments, motoplus_command
+
+    task = SimTaskConfig.from_overrides(randomize={"friction": [0.05, 0.1]})
+    with pytest.raises(ValueError, match="randomize=.* is invalid with backend=c"):
+        cell_arguments(task, EmulatorConfig(), tmp_path / "m.mjb")
+    with pytest.raises(ValueError, match="invalid with backend=motoplus"):
+        motoplus_command(Path("x"), tmp_path / "m.mjb", SimTaskConfig.from_overrides(robot="yrc1000"),
+                         EmulatorConfig())
+    assert cell_arguments(SimTaskConfig(), EmulatorConfig(), tmp_path / "m.mjb") == []
+
+
+def test_randomize_ranges_name_the_robot_model_fields():
+    names = {f.name for f in dataclasses.fields(RandomizeConfig)}
+    assert names == {f.name for f in dataclasses.fields(RobotModelConfig) if "range" not in f.name} | {
+        "clearance_um", "friction"}
