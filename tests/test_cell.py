@@ -332,3 +332,33 @@ def test_randomize_ranges_name_the_robot_model_fields():
     names = {f.name for f in dataclasses.fields(RandomizeConfig)}
     assert names == {f.name for f in dataclasses.fields(RobotModelConfig) if "range" not in f.name} | {
         "clearance_um", "friction"}
+
+
+# --- domain randomisation in training -----------------------------------------------------------
+def test_randomised_demos_and_gail_bc_ppo_runs_record_their_cells(tmp_path):
+    """Demos recorded, and GAIL, BC and PPO trained and evaluated, with env.randomize: each
+    demo episode and each held-out episode keeps the cell values it ran with."""
+    import json
+
+    from hydra import compose, initialize_config_module
+
+    from peg_torchrl.conf_schema import register
+    from peg_torchrl.data import read_demos
+    from peg_torchrl.trainers import build_env, train
+
+    register()
+    common = ["experiment=smoke", "env.task.episode.time_limit_s=2.5", f"demos.path={tmp_path / 'demos'}",
+              "n_demos=2", "eval.episodes=2", "progress=false", "plots=false",
+              "env.randomize.friction=[0.04,0.1]", "env.randomize.latency_periods=[0,1]"]
+    sizes = {"gail": ["algo.episodes=1", "algo.discriminator_iters=2"], "bc": ["algo.epochs=2"],
+             "ppo": ["algo.episodes=1", "algo.ppo_epochs=1"]}
+    for algo, extra in sizes.items():
+        with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
+            cfg = compose(config_name="config", overrides=[*common, f"algo={algo}", *extra])
+        train(cfg, tmp_path / algo)
+        episodes = json.loads((tmp_path / algo / "metrics.json").read_text())["eval"]["episodes"]
+        frictions = [e["cell"]["friction"] for e in episodes]
+        assert all(0.04 <= f <= 0.1 for f in frictions) and len(set(frictions)) == 2, algo
+    meta = read_demos(tmp_path / "demos", env=build_env(cfg)).meta  # each episode's record has its cell
+    frictions = [e["cell"]["friction"] for e in meta["episodes"]]
+    assert all(0.04 <= f <= 0.1 for f in frictions) and len(set(frictions)) == 2

@@ -49,6 +49,17 @@ class EpisodeSummary:
                 f"{self.steps} steps, {saved}")
 
 
+def episode_cell(trajectory: TensorDictBase) -> dict:
+    """``{"cell": {name: value}}``, a non-ideal cell's values of the episode ``trajectory``
+    ran with (:data:`~peg_torchrl.envs.cell.EPISODE_FIELDS`), for its record in ``meta.json``;
+    ``{}`` for an ideal cell."""
+    if "cell" not in trajectory.keys():
+        return {}
+    from peg_torchrl.envs.cell import EPISODE_FIELDS
+
+    return {"cell": dict(zip(EPISODE_FIELDS, trajectory.get("cell")[0].tolist()))}
+
+
 def demo_steps(trajectory: TensorDictBase, command: Optional[torch.Tensor] = None,
                action: Optional[torch.Tensor] = None) -> TensorDict:
     """One episode of a TorchRL trajectory ``[T]`` of the task in the dataset layout.
@@ -166,7 +177,8 @@ def record_scripted(path, n_episodes: int = DEFAULT_N_EPISODES, *, seed: int = 0
                                      duration_s=steps.batch_size[0] * config.episode.control_timestep_s)
             if success or not only_success:
                 summary.saved_as = store.append(steps, seed=episode_seed,
-                                                info={"attempt": attempt, "source": "scripted"})
+                                                info={"attempt": attempt, "source": "scripted",
+                                                      **episode_cell(rollout)})
                 saved += 1
                 if bar is not None:
                     bar.update(1)

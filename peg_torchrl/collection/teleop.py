@@ -27,7 +27,7 @@ from torchrl.envs.utils import step_mdp
 
 from peg_torchrl.collection.devices import InputDevice
 from peg_torchrl.collection.labels import WrenchLabeller
-from peg_torchrl.collection.record import EpisodeSummary, _progress, demo_steps
+from peg_torchrl.collection.record import EpisodeSummary, _progress, demo_steps, episode_cell
 from peg_torchrl.data.store import DemoStore
 
 
@@ -391,7 +391,7 @@ class TeleopSession:
             counts = np.bincount(labels.argmax(-1).numpy(), minlength=4).tolist()
             saved_as = self.store.append(episode, seed=self.seed + attempt, info={
                 "attempt": attempt, "source": "teleop", "device": self.device.name,
-                "stopped_by_user": stopped, "label_counts": counts})
+                "stopped_by_user": stopped, "label_counts": counts, **episode_cell(trajectory)})
         return self._summary(attempt, steps, saved_as, success)
 
 

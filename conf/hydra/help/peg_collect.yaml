@@ -15,6 +15,7 @@ template: |-
     demos=scripted|teleop      the scripted expert (default); teleoperation (needs a display)
     device=keyboard|spacemouse|replay   the teleoperation device (replay: a recorded dataset, headless)
     env=sim|hardware           the simulated 6 µm task (default); the robot through the UDP link
+    env/robot=ideal|yrc1000    the cell around the simulated task: ideal (default); a YRC1000 + GP8's errors
 
   Useful settings (default):
     n_episodes=8                       demonstrations to save

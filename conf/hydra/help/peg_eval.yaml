@@ -14,6 +14,7 @@ template: |-
 
   Config groups:
     env=sim|hardware           the simulated 6 µm task (default); the robot through the UDP link
+    env/robot=ideal|yrc1000    the cell around the simulated task: ideal (default); a YRC1000 + GP8's errors
 
   Useful settings (default):
     policy=scripted              scripted (the expert), push (push only) or random

@@ -16,6 +16,7 @@ template: |-
   Config groups:
     algo=gail|bc|ppo           GAIL as the paper runs it (default); behaviour cloning; PPO on the task reward
     env=sim|hardware           the simulated 6 µm task (default); the robot through the UDP link
+    env/robot=ideal|yrc1000    the cell around the simulated task: ideal (default); a YRC1000 + GP8's errors
     experiment=smoke|paper     a complete run at toy size (~20 s); the paper's experiment (eval every episode)
     model=conv|mlp             the paper's convolutional window policy (default); an MLP
     discriminator=mlp          GAIL's discriminator network
@@ -34,6 +35,7 @@ template: |-
     env.task.start.tilt_range_deg=2 start tilt range, ± deg (and env.task.start.xy_range_mm=1)
     eval.episodes=20                held-out starts evaluated at the end (eval.every=N: also during)
     env.workers=auto                threads stepping the simulations (results do not depend on it)
+    env.randomize.friction=[0.04,0.3]  domain randomisation: any env.robot field drawn per episode
     resume=outputs/train/latest     continue a run from its newest checkpoint
     progress=false plots=false      no progress lines; no learning-curve PNG
 
