@@ -11,7 +11,8 @@ docs/robustness.png (success and time against each factor) and prints the table.
 
 Every (policy, condition) result is saved in ``outputs/benchmarks/robustness/evals/`` with
 the environment it was measured in (:func:`peg_torchrl.provenance.environment`), and reused
-only when its settings, the policy file and that environment are the same; the trained
+only when its settings, the policy file and that environment (package versions, the code's
+digest, the CPU) are the same; the trained
 policies are ``peg-train`` runs in ``outputs/benchmarks/robustness/train/<policy>``.
 """
 
@@ -100,7 +101,10 @@ def compose(overrides):
 
 
 def train_policy(name: str) -> str:
-    """The policy file of ``name``, trained now when its run has not finished."""
+    """The policy file of ``name``, trained now when its run has not finished (an
+    interrupted run is started again)."""
+    import shutil
+
     import torch
 
     from peg_torchrl.trainers import train
@@ -109,6 +113,7 @@ def train_policy(name: str) -> str:
     run_dir = OUT / "train" / name
     policy = run_dir / "policy.pt"
     if not policy.exists():
+        shutil.rmtree(run_dir, ignore_errors=True)
         cfg = compose([*TRAIN[name], "seed=0", "progress=false", "env.workers=1"])
         t0 = time.time()
         train(cfg, run_dir)
@@ -120,15 +125,15 @@ def _digest(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
-def evaluate(policy: str, condition: str, robot, episodes: int, batch: int, policy_file: str = "",
-             traces: int = 0) -> dict:
-    """One (policy, condition): ``episodes`` held-out starts (``eval.seed`` of ``peg-train``)."""
+def evaluate(policy: str, condition: str, robot, episodes: int, batch: int, policy_file: str,
+             traces: int, measured_in: dict) -> dict:
+    """One (policy, condition): ``episodes`` held-out starts (``eval.seed`` of ``peg-train``);
+    ``measured_in``: the environment the benchmark started in (its code is what runs)."""
     import torch
 
     from peg_torchrl.artifacts import load_eval_policy
     from peg_torchrl.envs import ScriptedExpert, make_env
     from peg_torchrl.evaluation.metrics import evaluate_policy
-    from peg_torchrl.provenance import environment
 
     torch.set_num_threads(1)
     seed = int(compose([]).eval.seed)
@@ -141,7 +146,7 @@ def evaluate(policy: str, condition: str, robot, episodes: int, batch: int, poli
            "policy_file": policy_file and str(Path(policy_file).relative_to(ROOT)),
            "policy_sha256": policy_file and _digest(policy_file), "summary": summary.to_dict(),
            "results": [r.to_dict() for r in results], "wall_s": time.time() - t0,
-           "environment": environment()}
+           "environment": measured_in}
     traced = [dict(outcome=r.outcome, **{k: v.tolist() for k, v in r.trace.items()})
               for r in results if r.trace is not None]
     if traced:
@@ -154,17 +159,15 @@ def result_path(policy: str, condition: str) -> Path:
     return OUT / "evals" / f"{policy}__{safe}.json"
 
 
-def saved(policy: str, condition: str, robot, episodes: int, policy_file: str):
-    """The saved result when its settings, policy file and environment are this one's."""
-    from peg_torchrl.provenance import environment
-
+def saved(policy: str, condition: str, robot, episodes: int, policy_file: str, now: dict):
+    """The saved result when its settings, policy file and environment are ``now``'s."""
     path = result_path(policy, condition)
     if not path.exists():
         return None
     out = json.loads(path.read_text())
-    now = environment()
-    same_env = {k: v for k, v in out["environment"].items() if k not in ("dirty", "cores")} == \
-        {k: v for k, v in now.items() if k not in ("dirty", "cores")}
+    ignored = ("commit", "dirty", "cores")  # the code is compared by its digest
+    same_env = {k: v for k, v in out["environment"].items() if k not in ignored} == \
+        {k: v for k, v in now.items() if k not in ignored}
     same = (out["robot"], out["episodes"], out["policy_sha256"]) == (
         robot, episodes, policy_file and _digest(policy_file))
     return out if same and same_env else None
@@ -279,6 +282,11 @@ def main() -> None:
     unknown = [n for n in names if n not in table]
     if unknown:
         raise SystemExit(f"--conditions {unknown} are invalid: expected some of {list(table)}")
+    from peg_torchrl.provenance import environment
+
+    measured_in = environment()  # at the start: the code every result is measured with
+    if measured_in["dirty"]:
+        print("the source tree has uncommitted changes: every result records dirty=True", file=sys.stderr)
     results = {}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         running = {}
@@ -289,12 +297,12 @@ def main() -> None:
 
         def queue(p):
             for name in names:
-                old = saved(p, name, table[name], args.episodes, files[p])
+                old = saved(p, name, table[name], args.episodes, files[p], measured_in)
                 if old is not None:
                     results[(p, name)] = old
                     continue
                 future = pool.submit(evaluate, p, name, table[name], args.episodes, args.batch, files[p],
-                                     args.traces)
+                                     args.traces, measured_in)
                 running[future] = ("eval", p, name)
 
         if "expert" in args.policies:

@@ -7,6 +7,7 @@ environment at hand). Standard library only.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import platform
 import subprocess
@@ -41,6 +42,17 @@ def git_state(root: Path = ROOT) -> dict:
     return {"commit": commit, "dirty": None if status is None else bool(status)}
 
 
+def code_digest(root: Path = ROOT) -> str:
+    """SHA-256 (16 hex digits) of the code the figures depend on: the package's Python
+    files and the configs (``peg_torchrl/**/*.py``, ``conf/**/*.yaml``), by path and content;
+    unlike the commit, it does not change when only docs or tests do."""
+    digest = hashlib.sha256()
+    files = sorted([*(root / "peg_torchrl").rglob("*.py"), *(root / "conf").rglob("*.yaml")])
+    for path in files:
+        digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
 def cpu_model() -> str:
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -53,7 +65,8 @@ def cpu_model() -> str:
 
 def environment() -> dict:
     """The environment of a measurement: Python and :data:`PACKAGES` versions, the git commit
-    and whether the tree had uncommitted changes, the CPU model and the cores available."""
+    and whether the tree had uncommitted changes, the code's digest (:func:`code_digest`),
+    the CPU model and the cores available."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return {"python": platform.python_version(), **{name: _version(name) for name in PACKAGES},
-            **git_state(), "cpu": cpu_model(), "cores": cores}
+            **git_state(), "code": code_digest(), "cpu": cpu_model(), "cores": cores}
