@@ -154,6 +154,12 @@ def evaluate(policy: str, condition: str, robot, episodes: int, batch: int, poli
     return out
 
 
+def priority(condition: str) -> int:
+    """Evaluation order: the ideal and yrc1000 cells, then each factor's stress level, then its
+    preset level (an interrupted run has the headline first; a rerun resumes from the rest)."""
+    return 0 if condition in ("ideal", "yrc1000") else (1 if condition.endswith("stress") else 2)
+
+
 def result_path(policy: str, condition: str) -> Path:
     safe = condition.replace(": ", "_").replace(" ", "_").replace("/", "")
     return OUT / "evals" / f"{policy}__{safe}.json"
@@ -295,18 +301,27 @@ def main() -> None:
             if p != "expert":
                 running[pool.submit(train_policy, p)] = ("train", p, None)
 
+        pending = []  # (priority, policy, condition) of the evaluations whose policy is ready
+
         def queue(p):
             for name in names:
                 old = saved(p, name, table[name], args.episodes, files[p], measured_in)
                 if old is not None:
                     results[(p, name)] = old
-                    continue
+                else:
+                    pending.append((priority(name), args.policies.index(p), p, name))
+            pending.sort()
+
+        def submit():  # keep the pool busy, the headline conditions first
+            while pending and sum(kind == "eval" for kind, _, _ in running.values()) < args.jobs:
+                _, _, p, name = pending.pop(0)
                 future = pool.submit(evaluate, p, name, table[name], args.episodes, args.batch, files[p],
                                      args.traces, measured_in)
                 running[future] = ("eval", p, name)
 
         if "expert" in args.policies:
             queue("expert")
+        submit()
         while running:
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
@@ -319,6 +334,7 @@ def main() -> None:
                     write(value)
                     results[(p, name)] = value
                     print(f"{LABELS[p]:22s} {name:24s} {cell(value)}  ({value['wall_s']:.0f} s)", flush=True)
+            submit()
     section = report(results, args.policies, names, args.episodes)
     print(section)
     if not args.no_doc:
