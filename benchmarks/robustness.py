@@ -264,6 +264,45 @@ def plot(results: dict, policies, path: Path) -> None:
     plt.close(fig)
 
 
+def trace_plot(results: dict, policy: str, path: Path):
+    """Start 0 of ``policy`` in the ideal cell beside the same start under the factor whose
+    stress level costs it the most (depth, the wrist's Fz, the actions): what changes.
+    Returns the condition shown (``None`` without traces)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    base = results.get((policy, "ideal"))
+    stressed = [(results[(policy, f"{f}: stress")]["summary"]["success_rate"], f"{f}: stress")
+                for f in FACTORS if (policy, f"{f}: stress") in results]
+    if base is None or not stressed or "traces" not in base:
+        return None
+    worst = min(stressed)[1]
+    other = results[(policy, worst)]
+    if "traces" not in other:
+        return None
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
+    for name, out in (("ideal", base), (worst, other)):
+        trace = out["traces"][0]
+        t = trace["t"]
+        axes[0].plot(t, trace["depth"], label=f"{name} ({trace['outcome']})")
+        axes[1].plot(t, [w[2] for w in trace["wrench"]], label=name)
+        axes[2].plot(t, trace["action"], ".", markersize=2, label=name)
+    axes[0].set_ylabel("depth (mm)")
+    axes[1].set_ylabel("wrist Fz read (N)")
+    axes[2].set_ylabel("action")
+    axes[2].set_xlabel("time (s)")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(f"{LABELS[policy]}, held-out start 0")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return worst
+
+
 def update_doc(section: str) -> None:
     text = DOC.read_text()
     if BEGIN not in text or END not in text:
@@ -282,6 +321,8 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2, help="processes")
     parser.add_argument("--traces", type=int, default=3, help="episodes traced per result")
     parser.add_argument("--no-doc", action="store_true", help="print only; leave docs/ as it is")
+    parser.add_argument("--report-only", action="store_true",
+                        help="no evaluation: report the saved results that match this environment")
     args = parser.parse_args()
     table = conditions()
     names = args.conditions or list(table)
@@ -298,7 +339,7 @@ def main() -> None:
         running = {}
         files = {"expert": ""}
         for p in args.policies:
-            if p != "expert":
+            if p != "expert" and not args.report_only:
                 running[pool.submit(train_policy, p)] = ("train", p, None)
 
         pending = []  # (priority, policy, condition) of the evaluations whose policy is ready
@@ -319,7 +360,13 @@ def main() -> None:
                                      args.traces, measured_in)
                 running[future] = ("eval", p, name)
 
-        if "expert" in args.policies:
+        if args.report_only:
+            for p in args.policies:
+                files[p] = "" if p == "expert" else str(OUT / "train" / p / "policy.pt")
+                if p == "expert" or Path(files[p]).exists():
+                    queue(p)
+            pending.clear()
+        elif "expert" in args.policies:
             queue("expert")
         submit()
         while running:
@@ -339,6 +386,10 @@ def main() -> None:
     print(section)
     if not args.no_doc:
         plot(results, args.policies, ROOT / "docs" / "robustness.png")
+        shown = trace_plot(results, "gail", ROOT / "docs" / "robustness_trace.png")
+        if shown is not None:
+            section = section.replace(END, f"![GAIL (default), start 0: the ideal cell and {shown}]"
+                                           f"(robustness_trace.png)\n\n{END}")
         update_doc(section)
         print(f"wrote {DOC} and docs/robustness.png", file=sys.stderr)
 

@@ -362,3 +362,23 @@ def test_randomised_demos_and_gail_bc_ppo_runs_record_their_cells(tmp_path):
     meta = read_demos(tmp_path / "demos", env=build_env(cfg)).meta  # each episode's record has its cell
     frictions = [e["cell"]["friction"] for e in meta["episodes"]]
     assert all(0.04 <= f <= 0.1 for f in frictions) and len(set(frictions)) == 2
+
+
+@pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
+                    reason="no C toolchain (.ci/run installs gcc and make)")
+@pytest.mark.parametrize("bad, named", [
+    ("latency_periods=-1", "--cell latency_periods is invalid"),
+    ("latency_periods=1.5", "--cell latency_periods is invalid"),
+    ("friction_range=0.3:0.1", "--cell friction_range is invalid"),
+    ("force_noise_n=lots", "--cell force_noise_n=lots is invalid"),
+    ("colour=blue", "--cell colour=blue is invalid"),
+])
+def test_the_compiled_controller_names_a_bad_cell_argument(tmp_path, bad, named):
+    import subprocess
+
+    from peg_torchrl.compiled_controller import build, write_model
+
+    model = write_model(SimTaskConfig.from_overrides(**TASK), tmp_path / "m.mjb")
+    out = subprocess.run([str(build("c")), "--model", str(model), "--port", "0", "--cell", bad,
+                          "--duration-s", "0.01"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and named in out.stderr, out.stderr
