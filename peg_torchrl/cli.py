@@ -52,11 +52,18 @@ def fail(prog: str, message) -> None:
 
 
 def check_renamed(prog: str, argv: list[str]) -> None:
-    """Exit 2 naming the new spelling when a command-line override uses a moved key."""
-    for arg in argv:
-        key = arg.split("=", 1)[0].lstrip("+~")
+    """Exit 2 naming the new spelling when a command-line override uses a moved key, and
+    naming where the cell goes when ``env/robot`` or ``env.randomize`` meets ``env=hardware``."""
+    keys = {arg.split("=", 1)[0].lstrip("+~"): arg for arg in argv}
+    for key in keys:
         if key in RENAMED:
             fail(prog, f"{key} is now {RENAMED[key]}")
+    if keys.get("env", "").endswith("=hardware"):
+        for key in keys:
+            if key == "env/robot" or key.split(".")[:2] in (["env", "robot"], ["env", "randomize"]):
+                fail(prog, f"{keys[key]} is invalid with env=hardware: the robot model is the simulated "
+                           "cell's (env=sim); the robot behind env=hardware is real, or emulated: "
+                           "peg-robot-emulator robot=<ideal|yrc1000> task.robot.<field>=...")
 
 
 def _chain(exc: BaseException):

@@ -42,12 +42,22 @@ def git_state(root: Path = ROOT) -> dict:
     return {"commit": commit, "dirty": None if status is None else bool(status)}
 
 
+#: The code a simulated figure depends on: the task, the networks and losses, the data, the
+#: trainers and the evaluation (``peg_torchrl/<part>``), and the configs. Not the command
+#: lines, the robot link or the emulators: they do not move a figure measured in simulation.
+FIGURE_CODE = ("envs", "modules", "objectives", "data", "collection", "artifacts", "evaluation", "trainers",
+               "bounds.py", "schema.py", "cores.py", "__init__.py")
+
+
 def code_digest(root: Path = ROOT) -> str:
-    """SHA-256 (16 hex digits) of the code the figures depend on: the package's Python
-    files and the configs (``peg_torchrl/**/*.py``, ``conf/**/*.yaml``), by path and content;
-    unlike the commit, it does not change when only docs or tests do."""
+    """SHA-256 (16 hex digits) of :data:`FIGURE_CODE` and the configs (``conf/**/*.yaml``),
+    by path and content; unlike the commit, it does not change when only docs, tests, the
+    command lines or the robot side do."""
     digest = hashlib.sha256()
-    files = sorted([*(root / "peg_torchrl").rglob("*.py"), *(root / "conf").rglob("*.yaml")])
+    package = root / "peg_torchrl"
+    files = [p for part in FIGURE_CODE for p in
+             ((package / part).rglob("*.py") if (package / part).is_dir() else [package / part])]
+    files = sorted([*files, *(root / "conf").rglob("*.yaml")])
     for path in files:
         digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
     return digest.hexdigest()[:16]

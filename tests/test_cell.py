@@ -382,3 +382,15 @@ def test_the_compiled_controller_names_a_bad_cell_argument(tmp_path, bad, named)
     out = subprocess.run([str(build("c")), "--model", str(model), "--port", "0", "--cell", bad,
                           "--duration-s", "0.01"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and named in out.stderr, out.stderr
+
+
+@pytest.mark.parametrize("override", ["env/robot=yrc1000", "env.robot.latency_periods=1",
+                                      "env.randomize.friction=[0.1,0.2]"])
+def test_a_cell_with_env_hardware_is_refused_naming_the_emulator(override, capsys):
+    from peg_torchrl.cli import check_renamed
+
+    with pytest.raises(SystemExit) as info:
+        check_renamed("peg-eval", ["env=hardware", override])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"{override} is invalid with env=hardware" in err and "peg-robot-emulator robot=" in err

@@ -22,7 +22,10 @@ def test_the_code_digest_follows_the_package_and_configs_not_the_docs(tmp_path):
     assert before == code_digest(ROOT)  # the same files, the same digest
     (tmp_path / "README.md").write_text("docs change")
     assert code_digest(tmp_path) == before
-    trainer = tmp_path / "peg_torchrl" / "cores.py"
+    cli = tmp_path / "peg_torchrl" / "cli.py"  # the command lines do not move a figure
+    cli.write_text(cli.read_text() + "\n# one line more\n")
+    assert code_digest(tmp_path) == before
+    trainer = tmp_path / "peg_torchrl" / "trainers" / "gail.py"
     trainer.write_text(trainer.read_text() + "\n# one line more\n")
     assert code_digest(tmp_path) != before
 
