@@ -232,6 +232,23 @@ def report(results: dict, policies, names, episodes: int) -> str:
         if drops:
             drop, factor = max(drops)
             lines.append(f"- {LABELS[p]}: {factor} (−{drop * 100:.0f} points at its stress level)")
+    sliced = [p for p in policies
+              if (p, "yrc1000") in results and results[(p, "yrc1000")]["results"][0].get("cell")]
+    if sliced:
+        bins = ((0.04, 0.06), (0.06, 0.08), (0.08, 0.1))
+        lines += ["", "Under `yrc1000`, success by the episode's friction (drawn in 0.04–0.1; each "
+                  "episode's cell values are in its record):", "",
+                  "| policy | " + " | ".join(f"μ {lo:g}–{hi:g}" for lo, hi in bins) + " |",
+                  "|---" * (len(bins) + 1) + "|"]
+        for p in sliced:
+            episodes = results[(p, "yrc1000")]["results"]
+            row = []
+            for lo, hi in bins:
+                inside = [e for e in episodes if lo <= e["cell"]["friction"] < hi or
+                          (hi == bins[-1][1] and e["cell"]["friction"] == hi)]
+                won = sum(e["success"] for e in inside)
+                row.append(f"{won}/{len(inside)}" if inside else "–")
+            lines.append(f"| {LABELS[p]} | " + " | ".join(row) + " |")
     envs = {json.dumps({k: v for k, v in r["environment"].items() if k != "cores"}, sort_keys=True)
             for r in results.values()}
     lines += ["", "Measured in: " + "; ".join(
