@@ -77,8 +77,8 @@ def theory(mu: float, tilt_deg: float, clearance_um: float, offset_mm: float, *,
 def simulate(mu: float, tilt_deg: float, clearance_um: float, offset_mm: float,
              time_limit_s: float) -> dict:
     """A plain push (action 1 every step) from the tip centred 1 mm above the hole, tilted
-    ``tilt_deg`` about y: ``outcome`` (``insert``; ``stall`` when it stopped going in) and the
-    depth where it stopped (``stall_mm``)."""
+    ``tilt_deg`` about y: ``outcome`` (``insert``; ``stall`` when it stopped going in; ``slow``
+    when it was still going in at the time limit) and the depth at the end (``stall_mm``)."""
     from peg_torchrl.envs import load
 
     env = load(clearance_um=clearance_um, friction=mu, compliance_offset_mm=offset_mm,
@@ -93,8 +93,15 @@ def simulate(mu: float, tilt_deg: float, clearance_um: float, offset_mm: float,
         depths.append(float(ts.observation["depth"][0]))
     if env.task.success:
         return {"outcome": "insert", "stall_mm": None, "time_s": env.task.insertion_time_s}
-    return {"outcome": "stall", "stall_mm": depths[-1], "time_s": None,
+    window = int(round(STALL_WINDOW_S / 0.01))
+    moving = len(depths) > window and depths[-1] - depths[-window] >= STALL_PROGRESS_MM
+    return {"outcome": "slow" if moving else "stall", "stall_mm": depths[-1], "time_s": None,
             "physics_error": bool(env.task.physics_error)}
+
+
+#: A push that went less than this deep (mm) in the last STALL_WINDOW_S (s) of its time has
+#: stopped; one still going in when the time ran out is ``slow`` (friction slows it, no jam).
+STALL_PROGRESS_MM, STALL_WINDOW_S = 0.05, 1.0
 
 
 def agree(th: dict, sim: dict) -> str:
@@ -102,7 +109,7 @@ def agree(th: dict, sim: dict) -> str:
     within 2× of the predicted depth: the jam's, or the two-point contact's for a wedge),
     ``yes, deeper``/``yes, shallower`` (a stop, at another depth), ``not wedged`` (wedging was
     possible and did not happen: consistent), or ``no``."""
-    if sim["outcome"] == "insert":
+    if sim["outcome"] in ("insert", "slow"):  # slow: still going in at the time limit
         return {"insert": "yes", "wedge?": "not wedged"}.get(th["outcome"], "no")
     if th["outcome"] == "insert":
         return "no"
@@ -147,12 +154,19 @@ def report(rows: list, argv: list) -> str:
                     th, sim = r["theory"], r["sim"]
                     depth = th["jam_mm"] if th["outcome"] == "jam" else th["two_point_mm"]
                     left = th["outcome"] if th["outcome"] == "insert" else f"{th['outcome']} {_mm(depth)}"
-                    right = "insert" if sim["outcome"] == "insert" else f"stop {_mm(sim['stall_mm'])}"
+                    right = {"insert": "insert", "slow": f"slow, {_mm(sim['stall_mm'])} at the limit"}.get(
+                        sim["outcome"], f"stop {_mm(sim['stall_mm'])}")
                     cells.append(f"{left} / {right} {mark[r['agree']]}")
                 lines.append(f"| {offset:g} mm, {mu:g} | " + " | ".join(cells) + " |")
         lines.append("")
     n, yes = len(rows), sum(r["agree"] != "no" for r in rows)
-    lines += [f"Agreement: {yes} of {n} grid points.", "", END]
+    definite = [r for r in rows if r["theory"]["outcome"] in ("insert", "jam")]
+    possible = [r for r in rows if r["theory"]["outcome"] == "wedge?"]
+    wedged = sum(r["sim"]["outcome"] == "stall" for r in possible)
+    lines += [f"Agreement: {yes} of {n} grid points. Of the {len(definite)} the theory decides (insert or "
+              f"jam), {sum(r['agree'] != 'no' for r in definite)} agree; at the {len(possible)} where it "
+              f"says wedging is possible, the push stopped at {wedged} (at the two-point contact's depth "
+              f"where marked ✓) and went in at {len(possible) - wedged}.", "", END]
     return "\n".join(lines)
 
 
@@ -167,12 +181,43 @@ def main() -> None:
                         help="compliance centre above the tip, mm")
     parser.add_argument("--time-limit", type=float, default=10.0, help="s per push")
     parser.add_argument("--no-doc", action="store_true")
+    parser.add_argument("--report-only", action="store_true",
+                        help="no simulation: the report of the saved grid (refused if its code or versions "
+                             "differ)")
     args = parser.parse_args()
     import torch
 
     from peg_torchrl.provenance import environment
 
     torch.set_num_threads(1)
+    if args.report_only:
+        saved = json.loads((OUT / "grid.json").read_text())
+        ignored = ("commit", "dirty", "cores")
+        if {k: v for k, v in saved["environment"].items() if k not in ignored} != \
+                {k: v for k, v in environment().items() if k not in ignored}:
+            raise SystemExit(f"{OUT / 'grid.json'} was measured with other code or versions: "
+                             "run the grid again")
+        rows, argv = saved["rows"], saved["argv"]
+    else:
+        rows, argv = simulate_grid(args), sys.argv[1:]
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / "grid.json").write_text(json.dumps({"rows": rows, "environment": environment(), "argv": argv},
+                                                  indent=1))
+    n = len(rows)
+    yes = sum(r["agree"] != "no" for r in rows)
+    print(f"agree on {yes}/{n} grid points")
+    section = report(rows, [a for a in argv if a not in ("--no-doc", "--report-only")])
+    print(section)
+    if not args.no_doc:
+        text = DOC.read_text()
+        if BEGIN not in text or END not in text:
+            raise SystemExit(f"{DOC} has no {BEGIN} ... {END} section to write the grid into")
+        head, rest = text.split(BEGIN, 1)
+        DOC.write_text(head + section + rest.split(END, 1)[1])
+        print(f"wrote {DOC}", file=sys.stderr)
+
+
+def simulate_grid(args) -> list:
     rows = []
     for clearance in args.clearance:
         for offset in args.offset:
@@ -186,21 +231,7 @@ def main() -> None:
                     print(f"c {clearance:5.0f} µm  L_g {offset:4.0f} mm  μ {mu:4.2f}  tilt {tilt:4.2f}°: "
                           f"theory {th['outcome']:6s} (two-point {th['two_point_mm']}, jam {th['jam_mm']}) "
                           f"sim {sim['outcome']:6s} (stop {sim['stall_mm']}) {row['agree']}", flush=True)
-    OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / "grid.json").write_text(json.dumps({"rows": rows, "environment": environment(),
-                                               "argv": sys.argv[1:]}, indent=1))
-    n = len(rows)
-    yes = sum(r["agree"] != "no" for r in rows)
-    print(f"agree on {yes}/{n} grid points")
-    section = report(rows, [a for a in sys.argv[1:] if a != "--no-doc"])
-    print(section)
-    if not args.no_doc:
-        text = DOC.read_text()
-        if BEGIN not in text or END not in text:
-            raise SystemExit(f"{DOC} has no {BEGIN} ... {END} section to write the grid into")
-        head, rest = text.split(BEGIN, 1)
-        DOC.write_text(head + section + rest.split(END, 1)[1])
-        print(f"wrote {DOC}", file=sys.stderr)
+    return rows
 
 
 if __name__ == "__main__":
