@@ -229,7 +229,10 @@ def report(results: dict, policies, names, episodes: int) -> str:
             key = (p, f"{factor}: stress")
             if key in results:
                 drops.append((base - results[key]["summary"]["success_rate"], factor))
-        if drops:
+        if len(drops) < len(FACTORS):
+            lines.append(f"- {LABELS[p]}: not known yet ({len(drops)} of the {len(FACTORS)} factors' stress "
+                         "levels measured)")
+        elif drops:
             drop, factor = max(drops)
             lines.append(f"- {LABELS[p]}: {factor} (−{drop * 100:.0f} points at its stress level)")
     sliced = [p for p in policies
