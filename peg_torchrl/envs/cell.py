@@ -297,7 +297,7 @@ class CellModel:
 
     def __init__(self, robot: RobotModelConfig, randomize: RandomizeConfig, n: int, period_s: float,
                  clearance_um: float, friction: float):
-        self.robot, self.randomize, self.n, self.period_s = robot, randomize, n, period_s
+        self.n, self.period_s = n, period_s
         ranges = randomize.ranges()
         self.ranges = ranges
         self.active = not robot.is_ideal() or bool(ranges)
@@ -313,6 +313,13 @@ class CellModel:
         self.values = np.zeros((n, len(EPISODE_FIELDS)))
         self.keys = np.zeros(n, dtype=np.uint64)
         self.params = self._base.copy()
+        self._index = np.arange(n)
+        self._sqrt_period = math.sqrt(period_s)
+        # per axis, from params at start(): F/T noise, drift (per sqrt s), resolution; pose steps (mm, deg)
+        self._noise = np.zeros((n, 6))
+        self._drift_scale = np.zeros((n, 6))
+        self._resolution = np.zeros((n, 6))
+        self._pose_steps = np.zeros((n, 6))
         self.bias = np.zeros((n, 6))
         self.compensation = np.zeros(n)
         self.hole_error = np.zeros((n, 6))  # x, y, z (mm), roll, pitch, yaw (deg)
@@ -345,11 +352,19 @@ class CellModel:
                     params[:, i] = lo + u[:, _DRAW[name]] * (hi - lo)
         self.params[rows] = params
         self.keys[rows] = keys
+        col = self._col
+
+        def per_axis(force: str, torque: str, force_scale: float = 1.0) -> np.ndarray:
+            return np.repeat(np.stack([params[:, col[force]] * force_scale, params[:, col[torque]]], 1), 3, 1)
+
+        self._noise[rows] = per_axis("force_noise_n", "torque_noise_nm")
+        self._drift_scale[rows] = per_axis("force_drift_n_per_sqrt_s", "torque_drift_nm_per_sqrt_s")
+        self._resolution[rows] = per_axis("force_resolution_n", "torque_resolution_nm")
+        self._pose_steps[rows] = per_axis("pose_resolution_um", "angle_resolution_deg", 1e-3)
         parts = {}
         for name, r in self.part_ranges.items():
             parts[name] = (np.full(k, float(self.nominal[name])) if r is None
                            else r[0] + u[:, _PARTS[name]] * (r[1] - r[0]))
-        col = self._col
         scale = np.concatenate([np.repeat(params[:, [col["force_bias_n"]]], 3, 1),
                                 np.repeat(params[:, [col["torque_bias_nm"]]], 3, 1)], 1)
         bias = z[:, 0:6] * scale
@@ -378,7 +393,7 @@ class CellModel:
     def command(self, rows, wrench: np.ndarray) -> np.ndarray:
         """The controller's target this period ``(k, 6)`` (N, N·m, hole frame) for the
         commanded ``wrench`` ``(k, 6)`` (estimated hole frame)."""
-        r = np.arange(self.n)[rows]
+        r = self._index[rows]
         rot = self.rotation[r]
         w = np.empty_like(wrench)
         w[:, :3] = _rotate(rot, wrench[:, :3])
@@ -399,24 +414,18 @@ class CellModel:
     def observe(self, rows, pose: np.ndarray, wrench: np.ndarray, xmat: np.ndarray) -> None:
         """The readings, in place: ``pose`` ``(k, 6)`` (mm, deg) and ``wrench`` ``(k, 6)``
         (N, N·m, sensor frame) of the true state, with the peg's rotation ``xmat`` ``(k, 9)``."""
-        col, params = self._col, self.params[rows]
         count = self.observations[rows]
-        noise = np.repeat(params[:, [col["force_noise_n"], col["torque_noise_nm"]]], 3, 1)
-        drift = np.repeat(params[:, [col["force_drift_n_per_sqrt_s"], col["torque_drift_nm_per_sqrt_s"]]],
-                          3, 1)
+        noise, drift = self._noise[rows], self._drift_scale[rows]
         if np.any(noise > 0) or np.any(drift > 0):
             z = normals(self.keys[rows], count.astype(np.uint64) + np.uint64(1), 12)
-            step = np.where((count > 0)[:, None], z[:, 6:] * drift * math.sqrt(self.period_s), 0.0)
+            step = np.where((count > 0)[:, None], z[:, 6:] * drift * self._sqrt_period, 0.0)
             d = self.drift[rows] + step
             self.drift[rows] = d
             wrench += d + z[:, :6] * noise
         wrench += self.bias[rows]
         # R^T e_z: the world z in the sensor frame
         wrench[:, :3] += self.compensation[rows, None] * xmat[:, 6:9]
-        resolution = np.repeat(params[:, [col["force_resolution_n"], col["torque_resolution_nm"]]], 3, 1)
-        wrench[:] = _quantise(wrench, resolution)
+        wrench[:] = _quantise(wrench, self._resolution[rows])
         pose -= self.hole_error[rows]
-        steps = np.concatenate([np.repeat(params[:, [col["pose_resolution_um"]]] * 1e-3, 3, 1),
-                                np.repeat(params[:, [col["angle_resolution_deg"]]], 3, 1)], 1)
-        pose[:] = _quantise(pose, steps)
+        pose[:] = _quantise(pose, self._pose_steps[rows])
         self.observations[rows] = count + 1

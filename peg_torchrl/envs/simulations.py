@@ -248,13 +248,12 @@ class PegInHoleSimulations:
         xmat = self._tip_xmat[rows]
         for j in range(k):
             pose[j, 3:] = rpy_deg(xmat[j])
-        obs[rows, cols["pose"]] = pose
         wrench = np.empty((k, 6))  # the load on the wrist: minus the sensor's reading
         np.negative(self._force[rows], out=wrench[:, :3])
         np.negative(self._torque[rows], out=wrench[:, 3:])
         if self.cell.active:
             self.cell.observe(rows, pose, wrench, xmat)
-            obs[rows, cols["pose"]] = pose
+        obs[rows, cols["pose"]] = pose
         obs[rows, cols["wrench"]] = wrench
         obs[rows, cols["depth"].start] = depth_mm(pose[:, 2])
         obs[rows, cols["commanded_wrench"]] = self._commanded[rows]

@@ -53,7 +53,6 @@ class PegInsertion(base.Task):
                               config.geometry.clearance_um, config.contact.friction)
         self._commanded = np.zeros(6)
         self._variation: Optional[ModelVariation] = None
-        self.next_cell_key: Optional[int] = None  #: the next episode's key instead of a drawn one
         super().__init__(random=random)
 
     # --- episode ----------------------------------------------------------------------
@@ -86,11 +85,8 @@ class PegInsertion(base.Task):
         """Place the peg at ``start_pose`` [x, y, z (mm), roll, pitch, yaw (deg)] of the tip,
         at rest, springs centred there, no commanded wrench; clear the episode state. The
         wiggle state is not touched. A non-ideal cell starts the episode keyed ``cell_key``
-        first (:attr:`next_cell_key` when set, else ``cell_key``; the start pose is then in
-        the estimated hole frame)."""
+        first (the start pose is then in the estimated hole frame)."""
         if self.cell.active:
-            if self.next_cell_key is not None:
-                cell_key, self.next_cell_key = self.next_cell_key, None
             if cell_key is None:
                 raise ValueError("a non-ideal cell's episode needs a cell_key "
                                  "(the task draws one per episode)")
