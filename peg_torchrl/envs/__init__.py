@@ -1,7 +1,8 @@
 """The peg-in-hole task: its contract (:mod:`~peg_torchrl.envs.contract`: episode rules,
 observations, seed streams; :mod:`~peg_torchrl.envs.config`: :class:`TaskConfig` and the
 simulator's :class:`SimTaskConfig`), the dm_control ``load``, the TorchRL ``make_env``,
-the input transforms and the scripted expert; :mod:`peg_torchrl.envs.hardware` is the
+the input transforms, the scripted expert and the non-ideal cell
+(:mod:`~peg_torchrl.envs.cell`); :mod:`peg_torchrl.envs.hardware` is the
 same task on the robot behind the UDP link (:mod:`peg_torchrl.robot`).
 
 Names are imported on first use (PEP 562) for import cost, not to break a cycle: the
@@ -18,6 +19,10 @@ choose_offscreen_backend()  # before dm_control is imported: no GLFW probing wit
 
 _EXPORTS = {
     "PegAction": "actions",
+    "CellModel": "cell",
+    "RandomizeConfig": "cell",
+    "ROBOT_PRESETS": "cell",
+    "RobotModelConfig": "cell",
     "WrenchMapping": "actions",
     "CLEARANCE_PRESETS_UM": "config",
     "START_PRESETS": "config",

@@ -1,0 +1,234 @@
+"""Which friction range the 4-action strategy works in, and what widens it: the scripted
+expert and the default GAIL policy on the same held-out starts at each friction μ, with the
+default wrist and wiggle and with a softer rotational wrist, a remote-centre-compliance (RCC)
+wrist (compliance centre at the tip), a stronger wiggle, and RCC with the stronger wiggle.
+Prints the table and writes the friction section of docs/robustness.md.
+
+    python benchmarks/friction_range.py                         # the full sweep, 50 starts each
+    python benchmarks/friction_range.py --policies expert --mu 0.1 0.3 --variants "RCC wrist" --episodes 20
+
+The GAIL policy is the default one of ``benchmarks/robustness.py`` (trained in the ideal
+cell with the default wrist and wiggle, ``outputs/benchmarks/robustness/train/gail``): a
+variant changes the cell it acts in, not its training. Every (policy, variant, μ) result is
+saved in ``outputs/benchmarks/friction_range/`` with the environment it was measured in and
+reused only when its settings, policy file and environment are the same (as robustness.py).
+Whitney's analysis (``benchmarks/jamming.py``) predicts what to expect: wedging is possible
+once two-point contact comes before a depth of μ·d, whatever the wrist, so the wrist can
+only move the jam threshold; the wiggle can free a jam.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import robustness  # noqa: E402  (its training, policy loading and result checks)
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "outputs" / "benchmarks" / "friction_range"
+DOC = ROOT / "docs" / "robustness.md"
+BEGIN, END = "<!-- friction_range.py: begin -->", "<!-- friction_range.py: end -->"
+
+MU = (0.04, 0.06, 0.08, 0.1, 0.15, 0.2, 0.3)
+#: variant -> task overrides (``make_env`` keywords); the defaults: K_θ 1 N·m/rad, the
+#: compliance centre 30 mm above the tip, wiggle torques of 0.04 N·m std.
+VARIANTS = {
+    "default": {},
+    "soft wrist": {"rotational_stiffness_nm_per_rad": 0.3},
+    "RCC wrist": {"compliance_offset_mm": 0.0},
+    "stronger wiggle": {"wiggle_torque_std_nm": 0.08},
+    "RCC + stronger wiggle": {"compliance_offset_mm": 0.0, "wiggle_torque_std_nm": 0.08},
+}
+DESCRIBE = {"default": "K_θ 1 N·m/rad, compliance centre 30 mm above the tip, wiggle 0.04 N·m",
+            "soft wrist": "K_θ 0.3 N·m/rad", "RCC wrist": "compliance centre at the tip (0 mm)",
+            "stronger wiggle": "wiggle torques 0.08 N·m std", "RCC + stronger wiggle": "both"}
+POLICIES = ("expert", "gail")
+#: "works": success at or above this (point estimate) at a friction level
+WORKS = 0.95
+
+
+def evaluate(policy: str, variant: str, mu: float, episodes: int, batch: int, policy_file: str,
+             measured_in: dict) -> dict:
+    import torch
+
+    from peg_torchrl.artifacts import load_eval_policy
+    from peg_torchrl.envs import ScriptedExpert, make_env
+    from peg_torchrl.evaluation.metrics import evaluate_policy
+
+    torch.set_num_threads(1)
+    seed = int(robustness.compose([]).eval.seed)
+    env = make_env(seed, num_envs=min(batch, episodes), workers=1, friction=mu, **VARIANTS[variant])
+    actor = ScriptedExpert(seed=0).as_module() if policy == "expert" else load_eval_policy(policy_file).actor
+    t0 = time.time()
+    summary, results = evaluate_policy(env, actor, episodes, seed)
+    env.close()
+    return {"policy": policy, "variant": variant, "overrides": VARIANTS[variant], "friction": mu,
+            "episodes": episodes, "seed": seed,
+            "policy_file": policy_file and str(Path(policy_file).relative_to(ROOT)),
+            "policy_sha256": policy_file and robustness._digest(policy_file), "summary": summary.to_dict(),
+            "outcomes": [r.outcome for r in results], "wall_s": time.time() - t0, "environment": measured_in}
+
+
+def result_path(policy: str, variant: str, mu: float) -> Path:
+    return OUT / f"{policy}__{variant.replace(' + ', '_').replace(' ', '_')}__mu{mu:g}.json"
+
+
+def saved(policy: str, variant: str, mu: float, episodes: int, policy_file: str, now: dict):
+    path = result_path(policy, variant, mu)
+    if not path.exists():
+        return None
+    out = json.loads(path.read_text())
+    ignored = ("commit", "dirty", "cores")  # the code is compared by its digest
+    same_env = ({k: v for k, v in out["environment"].items() if k not in ignored}
+                == {k: v for k, v in now.items() if k not in ignored})
+    same = (out["overrides"], out["episodes"], out["policy_sha256"]) == (
+        VARIANTS[variant], episodes, policy_file and robustness._digest(policy_file))
+    return out if same and same_env else None
+
+
+def write(out: dict) -> None:
+    path = result_path(out["policy"], out["variant"], out["friction"])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=1))
+    tmp.replace(path)
+
+
+def works_up_to(results: dict, policy: str, variant: str, mus) -> str:
+    """The friction range, from the lowest μ measured, in which success stays ≥ WORKS."""
+    top = None
+    for mu in mus:
+        out = results.get((policy, variant, mu))
+        if out is None:
+            return "not known yet"
+        if out["summary"]["success_rate"] < WORKS:
+            break
+        top = mu
+    if top is None:
+        return f"below {WORKS * 100:.0f} % already at μ {mus[0]:g}"
+    return f"μ ≤ {top:g}" if top != mus[-1] else f"μ ≤ {top:g} (all measured)"
+
+
+def report(results: dict, policies, variants, mus, episodes: int, argv: list) -> str:
+    shown = [a for a in argv if a not in ("--report-only", "--no-doc")]
+    command = shlex.join(["python", "benchmarks/friction_range.py", *shown])
+    lines = [BEGIN, "", f"Measured with `{command}`; each cell: success % (jams) on the same {episodes} "
+             "held-out starts (`eval.seed`), the 6 µm task otherwise at its defaults; *works in*: the "
+             f"friction range, from μ {mus[0]:g} up, where success stays ≥ {WORKS * 100:.0f} %.", ""]
+    for p in policies:
+        lines += [f"**{robustness.LABELS[p]}**", "",
+                  "| wrist, wiggle | " + " | ".join(f"μ {mu:g}" for mu in mus) + " | works in |",
+                  "|---" * (len(mus) + 2) + "|"]
+        for v in variants:
+            row = []
+            for mu in mus:
+                out = results.get((p, v, mu))
+                if out is None:
+                    row.append("n/a")
+                    continue
+                s = out["summary"]
+                row.append(f"{s['success_rate'] * 100:.0f} % ({s['outcomes'].get('jam', 0)})")
+            works = works_up_to(results, p, v, mus)
+            lines.append(f"| {v} ({DESCRIBE[v]}) | " + " | ".join(row) + f" | {works} |")
+        lines.append("")
+    envs = {json.dumps({k: v for k, v in r["environment"].items() if k != "cores"}, sort_keys=True)
+            for r in results.values()}
+    lines += ["Measured in: " + "; ".join(", ".join(f"{k} {v}" for k, v in json.loads(e).items())
+                                         for e in sorted(envs)), "", END]
+    return "\n".join(lines)
+
+
+def update_doc(section: str) -> None:
+    text = DOC.read_text()
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{DOC} has no {BEGIN} ... {END} section to write the results into")
+    head, rest = text.split(BEGIN, 1)
+    DOC.write_text(head + section + rest.split(END, 1)[1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--mu", nargs="+", type=float, default=list(MU))
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--batch", type=int, default=25, help="simulations stepped together")
+    parser.add_argument("--jobs", type=int, default=2, help="processes")
+    parser.add_argument("--no-doc", action="store_true", help="print only; leave docs/ as it is")
+    parser.add_argument("--report-only", action="store_true",
+                        help="no evaluation: report the saved results that match this environment")
+    args = parser.parse_args()
+    bad = [mu for mu in args.mu if not mu > 0]
+    if bad:
+        raise SystemExit(f"--mu {bad} is invalid: expected friction coefficients > 0")
+    if args.episodes < 1:
+        raise SystemExit(f"--episodes {args.episodes} is invalid: expected >= 1")
+    mus = sorted(args.mu)
+    from peg_torchrl.provenance import environment
+
+    measured_in = environment()
+    if measured_in["dirty"]:
+        print("the source tree has uncommitted changes: every result records dirty=True", file=sys.stderr)
+    results, files, pending = {}, {"expert": ""}, []
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        running = {}
+        if "gail" in args.policies:
+            gail_file = robustness.OUT / "train" / "gail" / "policy.pt"
+            if args.report_only:
+                files["gail"] = str(gail_file) if gail_file.exists() else None
+            else:
+                running[pool.submit(robustness.train_policy, "gail")] = ("train", "gail", None, None)
+
+        def queue(p):
+            if files.get(p) is None:
+                return
+            for v in args.variants:
+                for mu in mus:
+                    old = saved(p, v, mu, args.episodes, files[p], measured_in)
+                    if old is not None:
+                        results[(p, v, mu)] = old
+                    elif not args.report_only:
+                        pending.append((p, v, mu))
+
+        def submit():
+            while pending and sum(kind == "eval" for kind, *_ in running.values()) < args.jobs:
+                p, v, mu = pending.pop(0)
+                future = pool.submit(evaluate, p, v, mu, args.episodes, args.batch, files[p], measured_in)
+                running[future] = ("eval", p, v, mu)
+
+        for p in args.policies:
+            if p == "expert" or args.report_only:
+                queue(p)
+        submit()
+        while running:
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                kind, p, v, mu = running.pop(future)
+                value = future.result()
+                if kind == "train":
+                    files[p] = value
+                    queue(p)
+                else:
+                    write(value)
+                    results[(p, v, mu)] = value
+                    s = value["summary"]
+                    print(f"{p:7s} {v:22s} μ {mu:<5g} {s['success_rate'] * 100:4.0f} % "
+                          f"({s['outcomes'].get('jam', 0)} jams, {value['wall_s']:.0f} s)", flush=True)
+            submit()
+    section = report(results, args.policies, args.variants, mus, args.episodes, sys.argv[1:])
+    print(section)
+    if not args.no_doc:
+        update_doc(section)
+        print(f"wrote {DOC}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
