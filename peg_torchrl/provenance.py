@@ -1,16 +1,19 @@
 """Where a figure was measured: the package versions, the code's commit and the machine.
 
-:func:`environment` is what a benchmark result stores beside its figures, so that a figure
-read later says what it was measured with (and a reused result can be checked against the
-environment at hand). Standard library only.
+:func:`environment` is what a benchmark result, a checkpoint, an exported policy and a
+dataset's ``meta.json`` store, so that a figure read later says what it was measured with;
+:func:`differences` says whether a saved result may be reused in the environment at hand
+(the keys of :data:`FIGURE_KEYS` equal). Standard library only.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import platform
 import subprocess
+import sys
 from importlib import metadata
 from pathlib import Path
 from typing import Optional
@@ -73,10 +76,45 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
-def environment() -> dict:
+@functools.cache
+def _source(root: Path) -> tuple:
+    """The commit, dirty flag and code digest of ``root``, read once per process: the code
+    that runs is the code imported at the start, whatever the tree holds later."""
+    state = git_state(root)
+    return state["commit"], state["dirty"], code_digest(root)
+
+
+#: The keys of :func:`environment` that move a figure: a saved result is reused only when
+#: they are equal. The commit and the dirty flag are compared through the code's digest;
+#: cores and threads are recorded, not compared (they change the time, not the outcome).
+FIGURE_KEYS = ("python", *PACKAGES, "code", "cpu")
+
+
+def environment(root: Path = ROOT) -> dict:
     """The environment of a measurement: Python and :data:`PACKAGES` versions, the git commit
     and whether the tree had uncommitted changes, the code's digest (:func:`code_digest`),
-    the CPU model and the cores available."""
+    the CPU model, the cores available and torch's intra-op threads (``None`` when torch is
+    not imported)."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    torch = sys.modules.get("torch")
+    threads = torch.get_num_threads() if torch is not None and hasattr(torch, "get_num_threads") else None
+    commit, dirty, code = _source(Path(root))
     return {"python": platform.python_version(), **{name: _version(name) for name in PACKAGES},
-            **git_state(), "code": code_digest(), "cpu": cpu_model(), "cores": cores}
+            "commit": commit, "dirty": dirty, "code": code, "cpu": cpu_model(), "cores": cores,
+            "threads": threads}
+
+
+def differences(recorded: Optional[dict], now: dict, keys=FIGURE_KEYS) -> list[str]:
+    """``"name recorded -> now"`` for each of ``keys`` that differs between a saved
+    result's environment and ``now`` (a result that recorded none: one entry saying so)."""
+    if not recorded:
+        return ["no environment recorded"]
+    return [f"{k} {recorded.get(k, 'not recorded')} -> {now.get(k)}" for k in keys
+            if recorded.get(k, "not recorded") != now.get(k)]
+
+
+def describe(env: dict) -> str:
+    """One line naming an environment: versions, commit (``+dirty``), code digest, CPU."""
+    commit = (env.get("commit") or "unknown")[:12] + ("+dirty" if env.get("dirty") else "")
+    versions = ", ".join(f"{k} {env.get(k)}" for k in ("python", *PACKAGES))
+    return f"{versions}; commit {commit}, code {env.get('code')}; {env.get('cpu')}"

@@ -92,6 +92,8 @@ def test_scripted_recording_is_reproducible_and_meta_complete(dataset, tmp_path)
     assert meta["schema_version"] == SCHEMA_VERSION and meta["format"] == "peg-torchrl-demos"
     assert meta["source"] == "scripted" and meta["clearance_um"] == 50.0
     assert meta["control_rate_hz"] == 100.0 and meta["package_version"]
+    assert meta["environment"]["mujoco"] == meta["simulator_versions"]["mujoco"]
+    assert meta["environment"]["torch"] == torch.__version__ and "commit" in meta["environment"]
     assert meta["task"]["geometry"]["hole_depth_mm"] == 3.0
     assert meta["recorder"]["settings"]["epsilon"] == 0.05
     assert meta["recorder"]["settings"]["backoff_s"] == 0.3  # defaults are recorded too

@@ -3,6 +3,7 @@ batch, options, checkpoints (atomic, rotated, refused on mismatch), export, lear
 
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -228,6 +229,7 @@ def test_exported_policy_loads_without_hydra_and_matches(demos, tmp_path):
     train(cfg, tmp_path)
     info = read_policy_file(tmp_path / "policy.pt")
     assert info["builder"] == "peg_torchrl.modules.make_conv_actor" and info["env"]["clearance_um"] == 50.0
+    assert info["environment"]["torch"] == torch.__version__ and len(info["environment"]["code"]) == 16
     actor = load_policy(tmp_path / "policy.pt", deterministic=True)
     ckpt = load_checkpoint(tmp_path)
     state = ckpt["state"]["algo"]["best_state"]
@@ -392,13 +394,53 @@ def test_checkpoint_of_another_mujoco_release_is_refused(tmp_path, monkeypatch):
     assert set(installed) == {"mujoco", "dm-control"} and "missing" not in installed.values()
     assert load_checkpoint(tmp_path)["simulator_versions"] == installed
     monkeypatch.setattr(peg_torchrl, "simulator_versions", lambda: {**installed, "mujoco": "9.0.0"})
-    with pytest.raises(CheckpointError, match=rf"mujoco {installed['mujoco']} vs 9.0.0"):
+    with pytest.raises(CheckpointError, match=rf"mujoco {installed['mujoco']} -> 9.0.0"):
         load_checkpoint(tmp_path)
+    with pytest.warns(UserWarning, match=rf"version change \(mujoco {installed['mujoco']} -> 9"):
+        assert load_checkpoint(tmp_path, force=True)["iteration"] == 1
     # a checkpoint written before the versions were recorded still loads
     payload = torch.load(list_checkpoints(tmp_path)[-1], weights_only=False)
     del payload["simulator_versions"]
     torch.save(payload, list_checkpoints(tmp_path)[-1])
     assert torch.equal(load_checkpoint(tmp_path)["state"]["w"], torch.ones(3))
+
+
+def test_checkpoint_of_another_torch_or_numpy_is_refused_unless_forced(tmp_path, monkeypatch):
+    import peg_torchrl.artifacts.checkpoint as checkpoint_module
+    from peg_torchrl.provenance import environment
+
+    save_checkpoint(tmp_path, 1, {"w": torch.ones(3)}, {"seed": 0})
+    recorded = load_checkpoint(tmp_path)["environment"]
+    assert recorded == environment() and recorded["torch"] == torch.__version__
+    now = {**recorded, "torch": "9.9.9", "numpy": "0.0.1"}
+    monkeypatch.setattr(checkpoint_module, "environment", lambda: now)
+    with pytest.raises(CheckpointError, match=rf"torch {re.escape(torch.__version__)} -> 9\.9\.9, numpy .* -> 0\.0\.1.*"
+                                              "resume_force=true"):
+        load_checkpoint(tmp_path)
+    with pytest.warns(UserWarning, match="resuming across a version change"):
+        assert torch.equal(load_checkpoint(tmp_path, force=True)["state"]["w"], torch.ones(3))
+    # another code digest alone resumes, with a warning naming the commit it was written by
+    monkeypatch.setattr(checkpoint_module, "environment", lambda: {**recorded, "code": "0" * 16})
+    with pytest.warns(UserWarning, match=f"written by other code \\(commit {recorded['commit'][:12]}"):
+        load_checkpoint(tmp_path)
+
+
+def test_resume_across_a_torch_change_needs_resume_force(demos, tmp_path):
+    cfg = smoke(demos, "algo.episodes=2", "eval.episodes=0", "checkpoint.keep=5")
+    train(cfg, tmp_path)
+    first, newest = list_checkpoints(tmp_path / "checkpoints")
+    newest.unlink()  # one iteration left to train
+    payload = torch.load(first, weights_only=True)
+    payload["environment"]["torch"] = "0.0.1"
+    torch.save(payload, first)
+    installed = re.escape(torch.__version__)
+    with pytest.raises(CheckpointError, match=rf"torch 0\.0\.1 -> {installed}.*resume_force"):
+        train(smoke(demos, f"resume={tmp_path}"), tmp_path, [f"resume={tmp_path}"])
+    with pytest.warns(UserWarning, match=r"resuming across a version change \(torch 0\.0\.1"):
+        result = train(smoke(demos, f"resume={tmp_path}", "resume_force=true"), tmp_path,
+                       [f"resume={tmp_path}", "resume_force=true"])
+    assert result["iterations"] == 2
+    assert load_checkpoint(tmp_path)["environment"]["torch"] == torch.__version__
 
 
 def test_a_crash_while_writing_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):

@@ -1,27 +1,36 @@
 """Checkpoints: one file per iteration, written atomically (temp file, fsync, rename) and
-rotated; each carries the run's config, the package version and the simulator's (MuJoCo,
-dm_control) versions, and holds tensors and plain data only. Loading refuses a checkpoint of
-another version, and one that holds anything else, with a message naming it; a resumed
-run's config is compared by the trainer."""
+rotated; each carries the run's config, the package version, the simulator's (MuJoCo,
+dm_control) versions and the environment it was written in
+(:func:`peg_torchrl.provenance.environment`), and holds tensors and plain data only. Loading
+refuses a checkpoint of another format or package version, and one that holds anything
+else, with a message naming it; one written with other simulator, torch, numpy, torchrl,
+tensordict or Python versions is refused too unless ``force`` (``resume_force=true``), which
+resumes with a warning naming what changed. A resumed run's config is compared by the
+trainer."""
 
 from __future__ import annotations
 
 import os
 import pickle
 import re
+import warnings
 from pathlib import Path
 from typing import Optional
 
 import torch
 
 import peg_torchrl
+from peg_torchrl.provenance import environment
 
 FORMAT = "peg-torchrl-checkpoint"
 FORMAT_VERSION = 2  # 2: tensors and plain data only (loads with weights_only=True)
 _NAME = re.compile(r"^ckpt_(\d{6})\.pt$")
 
 #: Config entries that do not change the training result (a resumed run may change them).
-VOLATILE_KEYS = ("resume", "progress", "plots")
+VOLATILE_KEYS = ("resume", "resume_force", "progress", "plots")
+#: The versions a resumed run must share with its checkpoint (besides the simulator's):
+#: another release of any of them changes the numbers from the same seed.
+RESUME_PACKAGES = ("python", "torch", "numpy", "torchrl", "tensordict")
 
 
 class CheckpointError(RuntimeError):
@@ -76,8 +85,8 @@ def save_checkpoint(directory, iteration: int, state: dict, config: dict, keep: 
     path = directory / f"ckpt_{iteration:06d}.pt"
     tmp = path.with_suffix(".pt.tmp")
     payload = {"format": FORMAT, "format_version": FORMAT_VERSION, "package_version": peg_torchrl.__version__,
-               "simulator_versions": peg_torchrl.simulator_versions(), "config": config,
-               "iteration": iteration, "state": state}
+               "simulator_versions": peg_torchrl.simulator_versions(), "environment": environment(),
+               "config": config, "iteration": iteration, "state": state}
     with open(tmp, "wb") as f:
         torch.save(payload, f)
         f.flush()
@@ -120,17 +129,15 @@ def find_checkpoint(path) -> Path:
     return checkpoint_files(path)[0]
 
 
-def load_resumable(path) -> dict:
+def load_resumable(path, force: bool = False) -> dict:
     """:func:`load_checkpoint` of ``path``; for a run dir, the newest checkpoint that reads,
     with a warning naming each damaged one passed over (a file named explicitly gets no
     fallback). Raises :class:`CheckpointError` when none reads."""
-    import warnings
-
     files = checkpoint_files(path)
     damaged = []
     for file in files:
         try:
-            payload = load_checkpoint(file)
+            payload = load_checkpoint(file, force=force)
         except DamagedCheckpointError as exc:
             if Path(path).is_file():
                 raise
@@ -142,11 +149,14 @@ def load_resumable(path) -> dict:
     raise CheckpointError(f"resume={str(path)!r}: no checkpoint reads: {'; '.join(damaged)}")
 
 
-def load_checkpoint(path) -> dict:
-    """Load a checkpoint (tensors and plain data only) and check its format, package version
-    and simulator versions (a MuJoCo release changes the trajectories, so the resumed run
-    would not be the same run; checkpoints written before these were recorded are not
-    checked). Whether a command line agrees with the run's config is the trainer's question
+def load_checkpoint(path, force: bool = False) -> dict:
+    """Load a checkpoint (tensors and plain data only) and check its format and package
+    version, and the versions it was written with: the simulator's (a MuJoCo release changes
+    the trajectories) and :data:`RESUME_PACKAGES` (another torch or numpy changes the numbers
+    from the same seed), so the resumed run would not be the run it continues; ``force``
+    resumes anyway with a warning naming each change. A checkpoint written before a version
+    was recorded is not checked for it; another code digest only warns. Whether a command
+    line agrees with the run's config is the trainer's question
     (``peg_torchrl.trainers.run``). Raises :class:`CheckpointError`."""
     path = find_checkpoint(path)
     try:  # tensors and plain data only: unpickling a crafted file never runs its code
@@ -166,12 +176,35 @@ def load_checkpoint(path) -> dict:
     if payload["package_version"] != peg_torchrl.__version__:
         raise CheckpointError(f"{path}: was written by peg-torchrl {payload['package_version']}, this is "
                               f"{peg_torchrl.__version__}: resume with the version that wrote it")
-    recorded, installed = payload.get("simulator_versions"), peg_torchrl.simulator_versions()
-    if recorded is not None and recorded != installed:
-        names = sorted(set(recorded) | set(installed))
-        diff = ", ".join(f"{k} {recorded.get(k)} vs {installed.get(k)}" for k in names
-                         if recorded.get(k) != installed.get(k))
-        raise CheckpointError(f"{path}: was written with other simulator versions than installed ({diff}; "
-                              "checkpoint vs installed): resume with the versions that wrote it")
+    changed = version_changes(payload)
+    if changed:
+        what = ", ".join(changed)
+        if not force:
+            raise CheckpointError(f"{path}: was written with other versions than installed ({what}; "
+                                  "checkpoint -> installed), with which the same seed gives other numbers: "
+                                  "resume with the versions that wrote it, or pass resume_force=true to "
+                                  "resume anyway (its figures then mix two environments)")
+        warnings.warn(f"{path}: resuming across a version change ({what}; checkpoint -> installed), "
+                      "as resume_force=true asks: the run's figures mix two environments", stacklevel=2)
+    recorded = payload.get("environment")
+    if recorded and recorded.get("code") != environment()["code"]:
+        warnings.warn(f"{path}: was written by other code (commit {str(recorded.get('commit'))[:12]}, code "
+                      f"{recorded.get('code')}; installed: code {environment()['code']}): the resumed run "
+                      "continues with this code", stacklevel=2)
     payload["path"] = str(path)
     return payload
+
+
+def version_changes(payload: dict) -> list[str]:
+    """``"name recorded -> installed"`` for each simulator package and each of
+    :data:`RESUME_PACKAGES` whose version differs from the one ``payload`` recorded (a
+    version not recorded is not compared)."""
+    out = []
+    recorded, installed = payload.get("simulator_versions") or {}, peg_torchrl.simulator_versions()
+    for name in sorted(set(recorded) | set(installed)):
+        if name in recorded and recorded.get(name) != installed.get(name):
+            out.append(f"{name} {recorded.get(name)} -> {installed.get(name)}")
+    env, now = payload.get("environment") or {}, environment()
+    out += [f"{name} {env[name]} -> {now.get(name)}" for name in RESUME_PACKAGES
+            if name in env and env[name] != now.get(name)]
+    return out

@@ -1,6 +1,7 @@
 """The trained policy as a file that loads without Hydra: the builder's name and keyword
-arguments, the input shapes, the env settings it was trained with, and the state dict
-(``torch.save``; loads with ``weights_only=True``)."""
+arguments, the input shapes, the env settings it was trained with, the environment it was
+trained in (:func:`peg_torchrl.provenance.environment`) and the state dict (``torch.save``;
+loads with ``weights_only=True``)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ import torch
 from torchrl.data import Composite, OneHot, Unbounded
 from torchrl.modules import ProbabilisticActor
 
+from peg_torchrl.provenance import environment
+
 FORMAT = "peg-torchrl-policy"
 BUILDERS = ("peg_torchrl.modules.make_conv_actor", "peg_torchrl.modules.make_mlp_actor")
 
@@ -21,13 +24,15 @@ def export_policy(path, actor: ProbabilisticActor, builder: str, kwargs: dict, o
                   n_actions: int, env: Optional[dict] = None, metrics: Optional[dict] = None) -> Path:
     """Save ``actor`` (built by ``builder(observation_spec, OneHot(n_actions), **kwargs)``)
     to ``path`` atomically. ``env``: the env settings to deploy it with (clearance, window,
-    eps, history, obs_keys, control timestep); ``metrics``: e.g. the final evaluation."""
+    eps, history, obs_keys, control timestep); ``metrics``: e.g. the final evaluation. The
+    file records the environment it was written in (``environment``)."""
     if builder not in BUILDERS:
         raise ValueError(f"builder={builder!r} is invalid: expected one of {BUILDERS}")
     shapes = {key: list(observation_spec[key].shape) for key in actor.in_keys
               if key in observation_spec.keys()}
     payload = {"format": FORMAT, "builder": builder, "kwargs": kwargs, "input_shapes": shapes,
                "n_actions": int(n_actions), "env": env or {}, "metrics": metrics or {},
+               "environment": environment(),
                "state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()}}
     path = Path(path)
     tmp = path.with_suffix(".tmp")

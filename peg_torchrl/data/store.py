@@ -42,6 +42,7 @@ from peg_torchrl.data.layout import (
     dtype_name,
     key_name,
 )
+from peg_torchrl.provenance import environment
 
 META_FILE = "meta.json"
 _STEPS_PREFIX = "steps-"
@@ -284,7 +285,7 @@ def check_meta(meta: Any, file) -> dict:
     if episodes and not (isinstance(steps_dir, str) and steps_dir.startswith(_STEPS_PREFIX)
                          and "/" not in steps_dir and "\\" not in steps_dir):
         fail("steps_dir", f"{steps_dir!r}, expected the name of a {_STEPS_PREFIX}* directory")
-    for name in ("task", "recorder", "units", "fields", "simulator_versions"):
+    for name in ("task", "recorder", "units", "fields", "simulator_versions", "environment"):
         if meta.get(name) is not None and not isinstance(meta[name], dict):
             fail(name, f"a {type(meta[name]).__name__}, expected a JSON object")
     task = meta.get("task")
@@ -366,6 +367,8 @@ class DemoStore:
             "package_version": __version__,
             # the MuJoCo release of a simulated recording ("hardware" recordings: none)
             "simulator_versions": simulator_versions() if source != "hardware" else None,
+            # the versions, commit and machine the dataset was started with
+            "environment": environment(),
             "created_utc": _now(),
             "updated_utc": _now(),
             "source": source,

@@ -25,7 +25,7 @@ from typing import Optional
 import numpy as np
 
 #: Overrides that do not define a sweep cell (seeds are aggregated over).
-IGNORED_KEYS = ("seed", "progress", "plots", "threads", "resume")
+IGNORED_KEYS = ("seed", "progress", "plots", "threads", "resume", "resume_force")
 #: Final metrics of a finished run: (column, path in metrics.json, format).
 COLUMNS = (
     ("success rate", ("eval", "success_rate"), "pct"),

@@ -140,6 +140,8 @@ class TrainConfig:
     seed: int = bounded(0, **SEED)
     n_demos: int = bounded(8, ge=1, integer=True, unit="demonstrations")
     resume: Optional[str] = None
+    #: resume across a change of MuJoCo, torch, numpy, torchrl, tensordict or Python (warns)
+    resume_force: bool = False
     threads: int = bounded(1, ge=1, integer=True)
     progress: bool = True
     plots: bool = True

@@ -138,7 +138,7 @@ def _resolve_resume(cfg: DictConfig, user_overrides: Optional[list[str]]):
     ``user_overrides=None`` (a caller with a composed config): all of it must agree."""
     if not cfg.resume:
         return cfg, None
-    payload = load_resumable(cfg.resume)
+    payload = load_resumable(cfg.resume, force=bool(cfg.get("resume_force", False)))
     stored = OmegaConf.create(payload["config"])
     composed = OmegaConf.to_container(cfg, resolve=True)
     differ = nested_differences(payload["config"], composed, arrow=" vs ",
@@ -153,6 +153,7 @@ def _resolve_resume(cfg: DictConfig, user_overrides: Optional[list[str]]):
         raise CheckpointError(f"resume={cfg.resume}: {'; '.join(differ[:10])} (the run vs this command "
                               "line): a resumed run keeps its own config; start a new run to change it")
     stored.resume, stored.progress, stored.plots = cfg.resume, cfg.progress, cfg.plots
+    stored.resume_force = bool(cfg.get("resume_force", False))
     return stored, payload
 
 

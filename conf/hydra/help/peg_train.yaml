@@ -37,6 +37,7 @@ template: |-
     env.workers=auto                threads stepping the simulations (results do not depend on it)
     env.randomize.friction=[0.04,0.3]  domain randomisation: any env.robot field drawn per episode
     resume=outputs/train/latest     continue a run from its newest checkpoint
+    resume_force=true               ... even across a MuJoCo/torch/numpy/torchrl change (warns)
     progress=false plots=false      no progress lines; no learning-curve PNG
 
   Examples:
