@@ -14,7 +14,13 @@ default tilt. Cells whose resolved task config is the same share their episodes.
 
 ``--rows`` keeps every finished episode in a JSON-lines file and skips those already
 there, so a long run can be interrupted and resumed, or split into subsets and merged
-(rerun without the subset filters and the same ``--rows`` to print the whole table).
+(rerun without the subset filters and the same ``--rows`` to print the whole table). A row
+is reused only when it was simulated in this environment (the versions, code digest and CPU
+of :data:`peg_torchrl.provenance.FIGURE_KEYS`); others are simulated again.
+
+The task reads the contact penetration once per 10 ms control step, after its 80 substeps.
+``--substeps`` also reads it after every substep (the deepest penetration of the episode at
+any substep: slower; the figure to report as the maximum) and prints both.
 
 Halving the timestep keeps the contact time constant (``contact.timeconst_s``) fixed, so
 the dt/2 column tests the integration, not a stiffer contact.
@@ -38,6 +44,11 @@ import numpy as np
 from peg_torchrl.envs import ScriptedExpert, SimTaskConfig, load
 from peg_torchrl.envs.actions import PegAction
 from peg_torchrl.evaluation import wilson_interval
+from peg_torchrl.provenance import describe, environment, environment_id
+
+#: The environment this process simulates in, and its id in every row.
+MEASURED_IN = environment()
+ENV_ID = environment_id(MEASURED_IN)
 
 CLEARANCES_UM = (6.0, 10.0, 25.0, 50.0)
 TILTS_DEG = (0.5, 1.0, 1.5, 2.0)
@@ -62,8 +73,23 @@ class Job:
         return json.dumps([config, self.seed, self.policy], sort_keys=True)
 
 
+#: ``--substeps``: read the penetration after every physics substep too (set before the pool forks).
+SUBSTEPS = False
+
+
 def run_job(job: Job) -> dict:
     env = load(seed=job.seed, **dict(job.overrides))
+    deepest = [0.0]
+    if SUBSTEPS:  # dm_control steps the physics n_sub_steps at a time: one at a time instead
+        physics = env.physics
+        step = physics.step
+
+        def one_at_a_time(nstep: int = 1) -> None:
+            for _ in range(nstep):
+                step(1)
+                deepest[0] = max(deepest[0], physics.max_penetration_um())
+
+        physics.step = one_at_a_time
     expert = ScriptedExpert()
     ts = env.reset()
     z = [ts.observation["pose"][2]]
@@ -90,7 +116,9 @@ def run_job(job: Job) -> dict:
         "creep_um_per_s": float((z[-1 - creep_window] - z[-1]) * 1e3 / (creep_window * 0.01))
         if jam else None,
         "penetration_um": pen,
+        **({"penetration_substep_um": deepest[0]} if SUBSTEPS else {}),
         "physics_error": bool(task.physics_error),
+        "env": ENV_ID,
     }
 
 
@@ -108,6 +136,8 @@ def summarize(rows: list[dict]) -> dict:
         "time_median_s": float(np.median(times)),
         "time_p90_s": float(np.percentile(times, 90)),
         "penetration_max_um": max(r["penetration_um"] for r in rows),
+        "penetration_substep_max_um": (max(r["penetration_substep_um"] for r in rows)
+                                       if all("penetration_substep_um" in r for r in rows) else None),
         "penetration_over_target": sum(r["penetration_um"] > PENETRATION_TARGET_UM for r in rows),
         "physics_errors": sum(r["physics_error"] for r in rows),
         "jam_depth_mm": (float(np.min([r["jam_depth_mm"] for r in jams])),
@@ -188,6 +218,8 @@ def main(argv=None) -> int:
     parser.add_argument("--no-run", action="store_true",
                         help="simulate nothing: print the tables from the episodes in --rows "
                              "(cells report how many starts they have)")
+    parser.add_argument("--substeps", action="store_true",
+                        help="also read the penetration after every physics substep (slower)")
     parser.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE",
                         help="task settings other than the package defaults for every cell "
                              "(SimTaskConfig field names: --set timestep_s=0.00025 timeconst_s=0.001)")
@@ -217,13 +249,21 @@ def main(argv=None) -> int:
         jobs += grid_jobs(n_default, n_other, default_tilt, args.clearances, args.tilts, sets, args.seeds)
     if args.only in (None, "sensitivity"):
         jobs += sensitivity_jobs(n_sens, args.sensitivity_keys, sets)
-    done = {}
+    global SUBSTEPS
+    SUBSTEPS = args.substeps
+    done, other = {}, 0
     if args.rows and os.path.exists(args.rows):
         with open(args.rows) as f:
             for line in f:
                 if line.strip():
                     row = json.loads(line)
+                    if row.get("env") != ENV_ID or (SUBSTEPS and "penetration_substep_um" not in row):
+                        other += 1  # another environment (or no substep reading): simulated again
+                        continue
                     done[row["key"]] = row
+    if other:
+        print(f"{other} rows of {args.rows} were simulated in another environment (or without "
+              "--substeps): not reused", file=sys.stderr)
     if args.no_run:
         jobs = [job for job in jobs if job.episode_key in done]
     todo = {}
@@ -263,15 +303,17 @@ def main(argv=None) -> int:
           f"x/y +-{base.start.xy_range_mm} mm, limit {base.episode.time_limit_s} s)")
     grid = {k: v for k, v in stats.items() if k[0] == "grid"}
     if grid:
-        print("\nclearance tilt  dt_ms   n | pen_max_um | push succ/jam % | expert succ % (median/p90 s)"
-              " | push jam depth mm | creep um/s")
+        print("\nclearance tilt  dt_ms   n | pen_max_um" + (" (per step / per substep)" if SUBSTEPS else "")
+              + " | push succ/jam % | expert succ % (median/p90 s) | push jam depth mm | creep um/s")
         for cell in sorted(grid):
             _, c, tilt, step = cell
             s = grid[cell]
             depth = s.get("push", {}).get("jam_depth_mm")
             creep = s.get("push", {}).get("creep_um_per_s_median")
             pen = max(v["penetration_max_um"] for v in s.values())
-            print(f"{c:6.0f} um {tilt:4.1f}  {step * 1e3:5.3f} {cell_n(s):>4} | {pen:10.2f} | "
+            fine = [v["penetration_substep_max_um"] for v in s.values()]
+            pen_text = f"{pen:.2f}" + (f" / {max(fine):.2f}" if fine and None not in fine else "")
+            print(f"{c:6.0f} um {tilt:4.1f}  {step * 1e3:5.3f} {cell_n(s):>4} | {pen_text:>10} | "
                   f"{fmt_cell(s, 'push'):>15} | {fmt_cell(s, 'expert'):>24} | "
                   f"{'-' if depth is None else f'{depth[0]:.2f}-{depth[1]:.2f}':>17} | "
                   f"{'-' if creep is None else f'{creep:.2f}'}")
@@ -304,9 +346,12 @@ def main(argv=None) -> int:
             print(f"{key} = {value:<6} | {cell_n(s)} | {fmt_cell(s, 'push'):>15} | "
                   f"{fmt_cell(s, 'expert'):>24} [CI {lo * 100:.0f}-{hi * 100:.0f}] | {pen:.2f}")
     print(f"\n{len(todo)} episodes simulated in {time.time() - start:.0f} s with {args.workers} workers")
+    print(f"measured in: {describe(MEASURED_IN)}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "stats": {str(k): v for k, v in stats.items()}}, f, indent=1)
+            json.dump({"rows": rows, "stats": {str(k): v for k, v in stats.items()},
+                       "environment": MEASURED_IN, "argv": sys.argv[1:] if argv is None else list(argv)},
+                      f, indent=1)
     return 0
 
 

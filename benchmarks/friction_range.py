@@ -80,14 +80,19 @@ def result_path(policy: str, variant: str, mu: float) -> Path:
     return OUT / f"{policy}__{variant.replace(' + ', '_').replace(' ', '_')}__mu{mu:g}.json"
 
 
-def saved(policy: str, variant: str, mu: float, episodes: int, policy_file: str, now: dict):
+def saved(policy: str, variant: str, mu: float, episodes: int, policy_file: str, now: dict,
+          allow_stale: bool = False):
+    """The saved result when its settings, policy file and environment are ``now``'s (with
+    ``allow_stale``, of another environment too: ``stale`` names what changed)."""
     path = result_path(policy, variant, mu)
     if not path.exists():
         return None
     out = json.loads(path.read_text())
-    ignored = ("commit", "dirty", "cores")  # the code is compared by its digest
-    same_env = ({k: v for k, v in out["environment"].items() if k not in ignored}
-                == {k: v for k, v in now.items() if k not in ignored})
+    from peg_torchrl.provenance import differences
+
+    changed = differences(out["environment"], now)  # versions, code digest, CPU
+    out["stale"] = changed
+    same_env = not changed or allow_stale
     same = (out["overrides"], out["episodes"], out["policy_sha256"]) == (
         VARIANTS[variant], episodes, policy_file and robustness._digest(policy_file))
     return out if same and same_env else None
@@ -140,6 +145,10 @@ def report(results: dict, policies, variants, mus, episodes: int, argv: list) ->
         lines.append("")
     envs = {json.dumps({k: v for k, v in r["environment"].items() if k != "cores"}, sort_keys=True)
             for r in results.values()}
+    stale = sorted({"; ".join(r["stale"]) for r in results.values() if r.get("stale")})
+    if stale:
+        lines += ["**Stale** (reused with `--allow-stale`, measured in another environment than the tree "
+                  "that wrote this report): " + " / ".join(stale) + ".", ""]
     lines += ["Measured in: " + "; ".join(", ".join(f"{k} {v}" for k, v in json.loads(e).items())
                                          for e in sorted(envs)), "", END]
     return "\n".join(lines)
@@ -163,6 +172,9 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=25, help="simulations stepped together")
     parser.add_argument("--jobs", type=int, default=2, help="processes")
     parser.add_argument("--no-doc", action="store_true", help="print only; leave docs/ as it is")
+    parser.add_argument("--allow-stale", action="store_true",
+                        help="reuse saved results of another environment or code, named as stale in "
+                             "the report")
     parser.add_argument("--report-only", action="store_true",
                         help="no evaluation: report the saved results that match this environment")
     args = parser.parse_args()
@@ -192,7 +204,7 @@ def main() -> None:
                 return
             for v in args.variants:
                 for mu in mus:
-                    old = saved(p, v, mu, args.episodes, files[p], measured_in)
+                    old = saved(p, v, mu, args.episodes, files[p], measured_in, args.allow_stale)
                     if old is not None:
                         results[(p, v, mu)] = old
                     elif not args.report_only:

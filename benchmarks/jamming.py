@@ -192,11 +192,12 @@ def main() -> None:
     torch.set_num_threads(1)
     if args.report_only:
         saved = json.loads((OUT / "grid.json").read_text())
-        ignored = ("commit", "dirty", "cores")
-        if {k: v for k, v in saved["environment"].items() if k not in ignored} != \
-                {k: v for k, v in environment().items() if k not in ignored}:
-            raise SystemExit(f"{OUT / 'grid.json'} was measured with other code or versions: "
-                             "run the grid again")
+        from peg_torchrl.provenance import differences
+
+        changed = differences(saved["environment"], environment())
+        if changed:
+            raise SystemExit(f"{OUT / 'grid.json'} was measured in another environment "
+                             f"({'; '.join(changed)}): run the grid again")
         rows, argv = saved["rows"], saved["argv"]
     else:
         rows, argv = simulate_grid(args), sys.argv[1:]

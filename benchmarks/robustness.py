@@ -165,15 +165,19 @@ def result_path(policy: str, condition: str) -> Path:
     return OUT / "evals" / f"{policy}__{safe}.json"
 
 
-def saved(policy: str, condition: str, robot, episodes: int, policy_file: str, now: dict):
-    """The saved result when its settings, policy file and environment are ``now``'s."""
+def saved(policy: str, condition: str, robot, episodes: int, policy_file: str, now: dict,
+          allow_stale: bool = False):
+    """The saved result when its settings, policy file and environment are ``now``'s (with
+    ``allow_stale``, of another environment too: ``stale`` names what changed)."""
     path = result_path(policy, condition)
     if not path.exists():
         return None
     out = json.loads(path.read_text())
-    ignored = ("commit", "dirty", "cores")  # the code is compared by its digest
-    same_env = {k: v for k, v in out["environment"].items() if k not in ignored} == \
-        {k: v for k, v in now.items() if k not in ignored}
+    from peg_torchrl.provenance import differences
+
+    changed = differences(out["environment"], now)  # versions, code digest, CPU
+    out["stale"] = changed
+    same_env = not changed or allow_stale
     same = (out["robot"], out["episodes"], out["policy_sha256"]) == (
         robot, episodes, policy_file and _digest(policy_file))
     return out if same and same_env else None
@@ -254,6 +258,10 @@ def report(results: dict, policies, names, episodes: int) -> str:
             lines.append(f"| {LABELS[p]} | " + " | ".join(row) + " |")
     envs = {json.dumps({k: v for k, v in r["environment"].items() if k != "cores"}, sort_keys=True)
             for r in results.values()}
+    stale = sorted({"; ".join(r["stale"]) for r in results.values() if r.get("stale")})
+    if stale:
+        lines += ["", "**Stale** (reused with `--allow-stale`, measured in another environment than the "
+                  "tree that wrote this report): " + " / ".join(stale) + "."]
     lines += ["", "Measured in: " + "; ".join(
         ", ".join(f"{k} {v}" for k, v in json.loads(e).items()) for e in sorted(envs)), "", END]
     return "\n".join(lines)
@@ -341,6 +349,9 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2, help="processes")
     parser.add_argument("--traces", type=int, default=3, help="episodes traced per result")
     parser.add_argument("--no-doc", action="store_true", help="print only; leave docs/ as it is")
+    parser.add_argument("--allow-stale", action="store_true",
+                        help="reuse saved results of another environment or code, named as stale in "
+                             "the report")
     parser.add_argument("--report-only", action="store_true",
                         help="no evaluation: report the saved results that match this environment")
     args = parser.parse_args()
@@ -366,7 +377,7 @@ def main() -> None:
 
         def queue(p):
             for name in names:
-                old = saved(p, name, table[name], args.episodes, files[p], measured_in)
+                old = saved(p, name, table[name], args.episodes, files[p], measured_in, args.allow_stale)
                 if old is not None:
                     results[(p, name)] = old
                 else:

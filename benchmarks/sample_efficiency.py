@@ -9,6 +9,13 @@ episode; writes ``docs/results.md`` and ``docs/results.png``.
 Each (algo, seed) is one ``peg-train`` run (``train()`` through Hydra's compose API) in
 ``outputs/benchmarks/sample_efficiency/<algo>_seed<k>``; the untrained policy of each seed
 is evaluated on the same starts as episode 0. BC needs no env episode: its point is at 0.
+
+A saved run (its ``bench.json``) is reused only when its settings and the environment it was
+measured in (:data:`peg_torchrl.provenance.FIGURE_KEYS`: Python, torch, numpy, torchrl,
+tensordict, MuJoCo and dm_control versions, the code's digest, the CPU) are this one's;
+otherwise it runs again. ``--allow-stale`` reuses a run of another environment instead and
+marks each figure it enters as stale, naming what changed; ``--from-runs`` renders saved
+runs only, under the same check (a stale run is left out unless ``--allow-stale``).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ import numpy as np
 import torch
 
 from peg_torchrl import simulator_versions
+from peg_torchrl.provenance import describe, differences, environment
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "outputs" / "benchmarks" / "sample_efficiency"
@@ -98,12 +106,10 @@ def run(algo: str, seed: int, args) -> dict:
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
     simulator = simulator_versions()
     if saved.exists() and not args.rerun:
-        out = json.loads(saved.read_text())
-        if (out.get("env"), out.get("algo_config"), out.get("overrides"), out.get("simulator_versions")) == (
-                env_cfg, algo_cfg, overrides(algo, seed, args), simulator):
+        out, problem = reusable(json.loads(saved.read_text()), algo, seed, args)
+        if out is not None:
             return out
-        print(f"{algo} seed {seed}: the saved run in {run_dir} used other settings (other episodes, "
-              "evaluation period, algorithm defaults or MuJoCo release): running it again", file=sys.stderr)
+        print(f"{algo} seed {seed}: the saved run in {run_dir} {problem}: running it again", file=sys.stderr)
     curve = [untrained(cfg)] if algo != "bc" else []
     t0 = time.time()
     result = train(cfg, run_dir)
@@ -120,11 +126,39 @@ def run(algo: str, seed: int, args) -> dict:
     loop_wall = result["train_wall_s"] + sum(row.get("eval_wall_s", 0.0) for row in history)
     out = {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": loop_wall, "run_wall_s": wall,
            "overrides": overrides(algo, seed, args), "env": env_cfg, "algo_config": algo_cfg,
-           "simulator_versions": simulator}
+           "simulator_versions": simulator, "environment": MEASURED_IN}
     tmp = saved.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1))
     tmp.replace(saved)
     return out
+
+
+#: The environment this process measures in (read once: the code imported at the start).
+MEASURED_IN = environment()
+
+
+def reusable(out: dict, algo: str, seed: int, args) -> tuple:
+    """``(run, None)`` when the saved ``out`` may stand for (``algo``, ``seed``) here, else
+    ``(None, why)``: its settings must be this command's and its environment this one
+    (:func:`~peg_torchrl.provenance.differences`); with ``--allow-stale`` a run of another
+    environment is reused with ``stale`` naming what changed."""
+    from omegaconf import OmegaConf
+
+    cfg = compose(overrides(algo, seed, args))
+    settings = (OmegaConf.to_container(cfg.env, resolve=True), OmegaConf.to_container(cfg.algo, resolve=True),
+                overrides(algo, seed, args), simulator_versions())
+    recorded = (out.get("env"), out.get("algo_config"), out.get("overrides"), out.get("simulator_versions"))
+    if recorded != settings:
+        return None, ("used other settings (other episodes, evaluation period, algorithm defaults or MuJoCo "
+                      "release)")
+    changed = differences(out.get("environment"), MEASURED_IN)
+    if not changed:
+        return {**out, "stale": []}, None
+    if args.allow_stale:
+        print(f"{algo} seed {seed}: reusing a run measured in another environment ({'; '.join(changed)}): "
+              "its figures are marked stale", file=sys.stderr)
+        return {**out, "stale": changed}, None
+    return None, f"was measured in another environment ({'; '.join(changed)})"
 
 
 def mean_ci(values) -> tuple[float, float]:
@@ -146,7 +180,9 @@ def aggregate(runs: list[dict]) -> dict:
             rows.append({"step": step, "n": len(pts), "success": mean_ci([p["success"] for p in pts]),
                          "time": mean_ci([p["time"] for p in pts]),
                          "per_seed": [(p["success"], p["time"]) for p in pts]})
-        table[algo] = {"rows": rows, "train_wall_s": mean_ci([r["train_wall_s"] for r in mine])}
+        stale = sorted({f"seed {r['seed']}: {'; '.join(r['stale'])}" for r in mine if r.get("stale")})
+        table[algo] = {"rows": rows, "train_wall_s": mean_ci([r["train_wall_s"] for r in mine]),
+                       "stale": stale}
     return table
 
 
@@ -222,10 +258,17 @@ def write_markdown(table: dict, runs: list[dict], args, expert: dict, out: Path)
               "| algo | training episode | seeds | success (%) | mean insertion time (s) | per seed (%, s) |",
               "| --- | --- | --- | --- | --- | --- |"]
     for algo, data in table.items():
+        mark = " (stale†)" if data["stale"] else ""
         for r in data["rows"]:
             seeds = ", ".join(f"{100 * a:.0f} / {t:.1f}" for a, t in r["per_seed"])
-            lines.append(f"| {algo} | {r['step']} | {r['n']} | {fmt(r['success'], 100)} | {fmt(r['time'])} "
-                         f"| {seeds} |")
+            lines.append(f"| {algo}{mark} | {r['step']} | {r['n']} | {fmt(r['success'], 100)} | "
+                         f"{fmt(r['time'])} | {seeds} |")
+    stale = [f"{algo} {why}" for algo, data in table.items() for why in data["stale"]]
+    if stale:
+        lines += ["", "† **Stale** (reused with `--allow-stale`: measured in another environment than this "
+                  "command's, so not a figure of this one): " + "; ".join(stale) + "."]
+    lines += ["", "Measured in: " + " / ".join(sorted({describe(r["environment"]) if r.get("environment")
+                                                        else "not recorded" for r in runs})) + "."]
     lines += ["", "Training episodes themselves (the paper's measure: each robot episode's insertion time "
               "and its 5-episode moving average), mean over seeds:", "",
               "| algo | training episode | success of that episode (share of seeds) | insertion time (s) | "
@@ -276,7 +319,7 @@ def expert_on_starts(args) -> dict:
             "median": summary.insertion_time_median_s}
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
@@ -300,8 +343,16 @@ def main() -> None:
                         help="directory of the per-run results (<algo>_seed<k>/), reused when their "
                              "settings match")
     parser.add_argument("--from-runs", action="store_true",
-                        help="only re-render docs/results.md from the saved per-run results")
-    args = parser.parse_args()
+                        help="only re-render docs/results.md from the saved per-run results (checked as a "
+                             "reused run is)")
+    parser.add_argument("--allow-stale", action="store_true",
+                        help="reuse saved runs measured in another environment or with other code, each "
+                             "figure they enter marked stale")
+    return parser
+
+
+def main() -> None:
+    args = build_parser().parse_args()
     torch.set_num_threads(1)
     from peg_torchrl.conf_schema import register
 
@@ -316,7 +367,11 @@ def main() -> None:
                 if not saved.exists():
                     print(f"{algo} seed {seed}: no saved result ({saved}), left out", flush=True)
                     continue
-                r = json.loads(saved.read_text())
+                r, problem = reusable(json.loads(saved.read_text()), algo, seed, args)
+                if r is None:
+                    print(f"{algo} seed {seed}: the saved run {problem}, left out (--allow-stale reuses "
+                          "a run of another environment, marked)", flush=True)
+                    continue
             else:
                 r = run(algo, seed, args)
             runs.append(r)

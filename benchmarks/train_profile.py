@@ -33,7 +33,6 @@ import functools
 import json
 import os
 import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -169,26 +168,12 @@ def instrument(clock: CategoryClock) -> None:
 
 
 def provenance() -> dict:
-    import peg_torchrl
+    """The environment measured in (:func:`peg_torchrl.provenance.environment`: versions,
+    commit, code digest, CPU, cores, threads), with the date, host and load."""
+    from peg_torchrl.provenance import environment
 
-    tree = Path(peg_torchrl.__file__).resolve().parent.parent  # the code measured, not this script's
-
-    def git(*args):
-        try:
-            return subprocess.run(["git", *args], cwd=tree, capture_output=True, text=True,
-                                  timeout=10).stdout.strip()
-        except OSError:
-            return ""
-
-    import mujoco
-    import torch
-    import torchrl
-
-    return {"commit": git("rev-parse", "--short", "HEAD"), "dirty": bool(git("status", "--porcelain")),
-            "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "host": platform.node(),
-            "cpu": platform.processor() or platform.machine(), "cores": len(os.sched_getaffinity(0)),
-            "python": platform.python_version(), "torch": torch.__version__, "torchrl": torchrl.__version__,
-            "mujoco": mujoco.__version__, "load_avg_1min": os.getloadavg()[0]}
+    return {**environment(), "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+            "host": platform.node(), "load_avg_1min": os.getloadavg()[0]}
 
 
 def profile(overrides: list[str], run_dir: Path) -> dict:

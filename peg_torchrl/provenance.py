@@ -113,6 +113,14 @@ def differences(recorded: Optional[dict], now: dict, keys=FIGURE_KEYS) -> list[s
             if recorded.get(k, "not recorded") != now.get(k)]
 
 
+def environment_id(env: dict) -> str:
+    """A short id (12 hex digits) of an environment's :data:`FIGURE_KEYS` values: equal ids,
+    reusable results."""
+    import json
+
+    return hashlib.sha256(json.dumps([env.get(k) for k in FIGURE_KEYS]).encode()).hexdigest()[:12]
+
+
 def describe(env: dict) -> str:
     """One line naming an environment: versions, commit (``+dirty``), code digest, CPU."""
     commit = (env.get("commit") or "unknown")[:12] + ("+dirty" if env.get("dirty") else "")

@@ -28,3 +28,74 @@ def test_train_profile_accounts_for_the_whole_run(tmp_path):
     # one training episode and one held-out episode of the 2.5 s smoke task, demos recorded
     assert report["control_steps"] >= 2 * 250
     assert "physics" in done.stdout and "wall / physics" in done.stdout
+
+
+def _sample_efficiency():
+    import importlib
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        return importlib.import_module("sample_efficiency")
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+
+
+def test_a_saved_sample_efficiency_run_is_reused_only_in_its_own_environment(tmp_path):
+    """Another torch (or numpy, torchrl, ...) or another code digest (one line of a trainer)
+    makes the benchmark run again; --allow-stale reuses the run, marked; --from-runs applies
+    the same check (it calls the same function)."""
+    from omegaconf import OmegaConf
+
+    from peg_torchrl.conf_schema import register
+
+    register()
+    bench = _sample_efficiency()
+    args = bench.build_parser().parse_args(["--demos", str(tmp_path / "demos")])
+    cfg = bench.compose(bench.overrides("gail", 0, args))
+    saved = {"algo": "gail", "seed": 0, "curve": [], "env": OmegaConf.to_container(cfg.env, resolve=True),
+             "algo_config": OmegaConf.to_container(cfg.algo, resolve=True),
+             "overrides": bench.overrides("gail", 0, args), "simulator_versions": bench.simulator_versions(),
+             "environment": dict(bench.MEASURED_IN)}
+    run, problem = bench.reusable(saved, "gail", 0, args)
+    assert problem is None and run["stale"] == []
+    for key, value in (("torch", "0.0.1"), ("numpy", "0.0.1"), ("code", "0" * 16)):
+        old = {**saved, "environment": {**saved["environment"], key: value}}
+        run, problem = bench.reusable(old, "gail", 0, args)
+        assert run is None and f"{key} {value} -> {bench.MEASURED_IN[key]}" in problem, problem
+        stale_args = bench.build_parser().parse_args(["--demos", str(tmp_path / "demos"), "--allow-stale"])
+        run, problem = bench.reusable(old, "gail", 0, stale_args)
+        assert problem is None and run["stale"] == [f"{key} {value} -> {bench.MEASURED_IN[key]}"]
+    # a run saved before the environment was recorded is stale too; other settings never reuse
+    run, problem = bench.reusable({k: v for k, v in saved.items() if k != "environment"}, "gail", 0, args)
+    assert run is None and "no environment recorded" in problem
+    run, problem = bench.reusable({**saved, "overrides": ["algo=gail"]}, "gail", 0, stale_args)
+    assert run is None and "other settings" in problem
+    # a stale run is marked in the table it enters
+    table = bench.aggregate([{**saved, "stale": ["torch 0.0.1 -> 2"], "train_wall_s": 1.0,
+                              "curve": [{"step": 20, "success": 1.0, "time": 11.0}]}])
+    assert table["gail"]["stale"] == ["seed 0: torch 0.0.1 -> 2"]
+
+
+def test_fidelity_substep_sampling_reads_deeper_without_changing_the_episode():
+    """--substeps steps the physics one substep at a time and reads the penetration after
+    each: the same episode (stepping 80 substeps at once or one at a time is the same
+    physics), a maximum at least the per-step one."""
+    import importlib
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        fidelity = importlib.import_module("fidelity")
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    overrides = (("clearance_um", 6.0), ("time_limit_s", 3.0))
+    job = fidelity.Job(("grid", 6.0, 2.0, 0.000125), overrides, 1, "expert")
+    coarse = fidelity.run_job(job)
+    fidelity.SUBSTEPS = True
+    try:
+        fine = fidelity.run_job(job)
+    finally:
+        fidelity.SUBSTEPS = False
+    assert "penetration_substep_um" not in coarse
+    assert {k: v for k, v in fine.items() if k != "penetration_substep_um"} == coarse
+    assert fine["penetration_substep_um"] >= fine["penetration_um"] > 0
+    assert fine["env"] == fidelity.ENV_ID

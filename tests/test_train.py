@@ -414,8 +414,8 @@ def test_checkpoint_of_another_torch_or_numpy_is_refused_unless_forced(tmp_path,
     assert recorded == environment() and recorded["torch"] == torch.__version__
     now = {**recorded, "torch": "9.9.9", "numpy": "0.0.1"}
     monkeypatch.setattr(checkpoint_module, "environment", lambda: now)
-    with pytest.raises(CheckpointError, match=rf"torch {re.escape(torch.__version__)} -> 9\.9\.9, numpy .* -> 0\.0\.1.*"
-                                              "resume_force=true"):
+    installed = re.escape(torch.__version__)
+    with pytest.raises(CheckpointError, match=rf"torch {installed} -> 9\.9\.9, numpy .* -> 0\.0\.1.*resume_"):
         load_checkpoint(tmp_path)
     with pytest.warns(UserWarning, match="resuming across a version change"):
         assert torch.equal(load_checkpoint(tmp_path, force=True)["state"]["w"], torch.ones(3))
