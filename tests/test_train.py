@@ -230,6 +230,8 @@ def test_exported_policy_loads_without_hydra_and_matches(demos, tmp_path):
     info = read_policy_file(tmp_path / "policy.pt")
     assert info["builder"] == "peg_torchrl.modules.make_conv_actor" and info["env"]["clearance_um"] == 50.0
     assert info["environment"]["torch"] == torch.__version__ and len(info["environment"]["code"]) == 16
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["environment"]["code"] == info["environment"]["code"]
     actor = load_policy(tmp_path / "policy.pt", deterministic=True)
     ckpt = load_checkpoint(tmp_path)
     state = ckpt["state"]["algo"]["best_state"]

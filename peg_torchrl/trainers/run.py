@@ -26,6 +26,7 @@ from peg_torchrl.artifacts.checkpoint import (
 from peg_torchrl.artifacts.policy import export_policy
 from peg_torchrl.config_checks import fold_clearance
 from peg_torchrl.envs.specs import unbatched_specs
+from peg_torchrl.provenance import environment
 from peg_torchrl.trainers.common import (
     build_env,
     build_networks,
@@ -164,7 +165,8 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
     ``user_overrides``: the command line's overrides (``resume=X`` alone continues with the
     checkpoint's config; with others the composed config must equal the checkpoint's).
     ``base_dir``: where relative data paths (``demos.path``) are resolved (default: cwd).
-    Returns the final metrics (also written to ``<run_dir>/metrics.json``)."""
+    Returns the final metrics (also written to ``<run_dir>/metrics.json``, with the
+    environment the run was made in)."""
     fold_clearance(cfg)  # env.clearance_um: written into the task, so the config holds it once
     cfg, payload = _resolve_resume(cfg, user_overrides)
     validate_config(cfg)
@@ -277,7 +279,8 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
                                     title=f"{algo.name}, seed {cfg.seed}")
         result["plot"] = str(plot) if plot else None
     tmp = run_dir / "metrics.json.tmp"
-    tmp.write_text(json.dumps({"config": config, **result, "history": history}, indent=2, default=str))
+    tmp.write_text(json.dumps({"config": config, **result, "environment": environment(), "history": history},
+                              indent=2, default=str))
     os.replace(tmp, run_dir / "metrics.json")
     print(line)
     if algo.name == "ppo" and algo_cfg.episodes < PPO_EPISODES_TO_LEARN and cfg.eval.episodes:
