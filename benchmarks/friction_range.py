@@ -239,7 +239,20 @@ def main() -> None:
     print(section)
     if not args.no_doc:
         update_doc(section)
-        print(f"wrote {DOC}", file=sys.stderr)
+        from figures import write as write_figure
+
+        shown = [a for a in sys.argv[1:] if a not in ("--report-only", "--no-doc", "--allow-stale")]
+        values = {"episodes": args.episodes, "mu": mus,
+                  "works_in": {p: {v: works_up_to(results, p, v, mus) for v in args.variants}
+                               for p in args.policies},
+                  "cells": [{"policy": p, "variant": v, "friction": mu,
+                             "success": r["summary"]["success_rate"],
+                             "success_ci95": r["summary"]["success_ci95"],
+                             "jams": r["summary"]["outcomes"].get("jam", 0), "stale": r.get("stale", [])}
+                            for (p, v, mu), r in sorted(results.items())]}
+        command = shlex.join(["python", "benchmarks/friction_range.py", *shown])
+        path = write_figure("friction_range", values, command, [r["environment"] for r in results.values()])
+        print(f"wrote {DOC} and {path}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -33,15 +33,18 @@ def run_times(run_dir: Path) -> tuple[list[float], dict]:
     return [e["duration_s"] for e in episodes], metrics["config"]
 
 
-def expert_on_starts(cfg, n: int):
+def expert_on_starts(cfg, n: int, epsilon: float = 0.0, seed: int = 0):
     """``ScriptedExpert`` on the ``n`` held-out starts of a ``peg-train`` config ``cfg``
-    (its env and ``eval.seed``, as its evaluations run them): the summary and the episodes."""
+    (its env and ``eval.seed``, as its evaluations run them): the summary and the episodes.
+    ``epsilon``: its action noise (the demonstrator: the demos' ``demos.expert.epsilon``),
+    drawn from ``seed``."""
     from peg_torchrl.envs import ScriptedExpert
     from peg_torchrl.evaluation.metrics import evaluate_policy
     from peg_torchrl.trainers import build_env
 
     env = build_env(cfg, seed=cfg.eval.seed, num_envs=min(cfg.eval.batch, n) or None)
-    summary, episodes = evaluate_policy(env, ScriptedExpert(seed=0).as_module(), n, cfg.eval.seed)[:2]
+    expert = ScriptedExpert(epsilon=epsilon, seed=seed).as_module()
+    summary, episodes = evaluate_policy(env, expert, n, cfg.eval.seed)[:2]
     env.close()
     return summary, episodes
 

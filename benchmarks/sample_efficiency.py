@@ -26,6 +26,7 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import torch
@@ -319,6 +320,45 @@ def expert_on_starts(args) -> dict:
             "median": summary.insertion_time_median_s}
 
 
+def demonstrator_on_starts(args) -> dict:
+    """The demonstrator (the scripted expert with the demos' action noise, ``demos.expert.epsilon``)
+    on the same starts, its noise drawn from each of ``args.seeds``: mean, interval and range
+    over those seeds."""
+    from per_start import expert_on_starts as run_expert
+
+    cfg = compose(["env.clearance_um=6.0", f"eval.episodes={args.eval_episodes}"])
+    epsilon = float(cfg.demos.expert.epsilon)
+    runs = [run_expert(cfg, cfg.eval.episodes, epsilon=epsilon, seed=seed)[0] for seed in args.seeds]
+    success = [s.success_rate for s in runs]
+    times = [s.insertion_time_mean_s for s in runs]
+    return {"epsilon": epsilon, "n": len(runs), "success": _finite(mean_ci(success)),
+            "success_range": [min(success), max(success)], "time": _finite(mean_ci(times)),
+            "time_range": [min(times), max(times)]}
+
+
+def _finite(pair) -> list:
+    """``[mean, half]`` with a NaN half-width (one seed) as ``None`` (JSON has no NaN)."""
+    return [None if isinstance(v, float) and math.isnan(v) else v for v in pair]
+
+
+def figure_values(table: dict, expert: dict, demonstrator: Optional[dict]) -> dict:
+    """The values of ``docs/figures/<name>.json``: per method and training episode the mean,
+    95 % half-width and range over seeds of success and insertion time."""
+    algos = {}
+    for algo, data in table.items():
+        algos[algo] = [{"step": r["step"], "n": r["n"], "success": _finite(r["success"]),
+                        "success_range": [min(a for a, _ in r["per_seed"]), max(a for a, _ in r["per_seed"])],
+                        "time": _finite(r["time"]),
+                        "time_range": [min(t for _, t in r["per_seed"]), max(t for _, t in r["per_seed"])],
+                        "per_seed": [list(p) for p in r["per_seed"]]} for r in data["rows"]]
+    out = {"algos": algos, "expert": {"success": [expert["success"], None], "time": [expert["time"], None],
+                                      "median_s": expert["median"], "n": 1},
+           "stale": {algo: data["stale"] for algo, data in table.items() if data["stale"]}}
+    if demonstrator is not None:
+        out["demonstrator"] = demonstrator
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -345,6 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--from-runs", action="store_true",
                         help="only re-render docs/results.md from the saved per-run results (checked as a "
                              "reused run is)")
+    parser.add_argument("--figure", default=None, metavar="NAME",
+                        help="also write docs/figures/NAME.json (the README's and docs' figures are "
+                             "rendered from it by benchmarks/figures.py), with the demonstrator's figures")
     parser.add_argument("--allow-stale", action="store_true",
                         help="reuse saved runs measured in another environment or with other code, each "
                              "figure they enter marked stale")
@@ -380,6 +423,15 @@ def main() -> None:
     args.seeds = sorted({r["seed"] for r in runs})
     expert = expert_on_starts(args)
     table = aggregate(runs)
+    if args.figure:
+        from figures import write as write_figure
+
+        demonstrator = demonstrator_on_starts(args)
+        shown = [a for a in sys.argv[1:] if a not in ("--from-runs",)]
+        path = write_figure(args.figure, figure_values(table, expert, demonstrator),
+                            " ".join(["python", "benchmarks/sample_efficiency.py", *shown]),
+                            [r["environment"] for r in runs if r.get("environment")])
+        print(f"wrote {path}", file=sys.stderr)
     docs = Path(args.docs)
     docs.mkdir(parents=True, exist_ok=True)
     plot(table, docs / "results.png")

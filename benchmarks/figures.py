@@ -1,0 +1,255 @@
+"""The figures of the README and the docs, generated from their result files.
+
+Each ``docs/figures/<name>.json`` is written by the benchmark that measured it (:func:`write`:
+the values, the command, the environments they were measured in). This script renders the
+README's figures table and the docs' headline tables from them, between
+``<!-- figures:<block>: begin -->`` and ``<!-- figures:<block>: end -->``. Next to a figure
+measured with other code than this tree's (its code digest differs) or in another
+environment than the lock file's (requirements/figures.txt), the rendered text says so.
+
+    python benchmarks/figures.py            # render every block
+    python benchmarks/figures.py --check    # exit 1 naming each block that differs from its JSON
+
+``tests/test_figures.py`` runs the check: a number typed into a block, or a figure whose
+code has changed since it was measured, fails it until the block is rendered again.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Optional
+
+ROOT = Path(__file__).resolve().parents[1]
+FIGURES = ROOT / "docs" / "figures"
+LOCK = ROOT / "requirements" / "figures.txt"
+
+
+# --- writing ------------------------------------------------------------------------------------
+def write(name: str, values: dict, command: str, environments: list, root: Path = ROOT,
+          **extra) -> Path:
+    """Write ``docs/figures/<name>.json``: ``values`` (plain JSON), the ``command`` that
+    measured them and the distinct ``environments`` (:func:`peg_torchrl.provenance.environment`)."""
+    unique = []
+    for env in environments:
+        if env not in unique:
+            unique.append(env)
+    path = root / "docs" / "figures" / f"{name}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"name": name, "command": command,
+               "written_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M"),
+               "environments": unique, **extra, "values": values}
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, indent=1, sort_keys=False) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def load(name: str, root: Path = ROOT) -> Optional[dict]:
+    path = root / "docs" / "figures" / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+# --- provenance of a figure -----------------------------------------------------------------------
+def lock_versions(root: Path = ROOT) -> dict:
+    pins = {}
+    lock = root / "requirements" / "figures.txt"
+    if lock.exists():
+        for line in lock.read_text().splitlines():
+            if "==" in line and not line.startswith("#"):
+                name, version = line.strip().split("==")
+                pins[name.lower().replace("_", "-")] = version
+    return pins
+
+
+def provenance_note(fig: dict, root: Path = ROOT) -> str:
+    """What a reader must know about where ``fig`` was measured: ``""`` when it is this
+    tree's code in the lock's environment, else the differences, in words."""
+    from peg_torchrl.provenance import PACKAGES, code_digest
+
+    notes, code, pins = [], code_digest(root), lock_versions(root)
+    for env in fig["environments"]:
+        if env.get("code") != code:
+            notes.append(f"measured with earlier code (commit {str(env.get('commit'))[:10]}, code "
+                         f"{env.get('code')}; this tree: {code})")
+        if env.get("dirty"):
+            notes.append("measured in a tree with uncommitted changes")
+        other = [f"{p} {env.get(p)}" for p in PACKAGES
+                 if p in pins and str(env.get(p, "")).split("+")[0] != pins[p]]
+        if other:
+            notes.append("measured with " + ", ".join(other) + " (not the lock's)")
+    return "; ".join(dict.fromkeys(notes))
+
+
+def where(fig: dict) -> str:
+    """The commits and CPUs ``fig`` was measured on, for the text beside it."""
+    commits = sorted({str(e.get("commit"))[:10] for e in fig["environments"]})
+    cpus = sorted({str(e.get("cpu")) for e in fig["environments"]})
+    return f"commit {', '.join(commits)}, {', '.join(cpus)}"
+
+
+# --- formatting -----------------------------------------------------------------------------------
+def pct(x: float) -> str:
+    return f"{100 * x:.0f} %"
+
+
+def pm(mean: float, half: Optional[float], scale: float = 1.0, digits: int = 1, unit: str = "") -> str:
+    text = f"{mean * scale:.{digits}f}"
+    if half is not None and not math.isnan(half):
+        text += f" ± {half * scale:.{digits}f}"
+    return text + unit
+
+
+def _row(rows: list, step: int) -> Optional[dict]:
+    return next((r for r in rows if r["step"] == step), None)
+
+
+# --- the blocks -----------------------------------------------------------------------------------
+def seeds_range(pair, scale: float = 100.0, digits: int = 0) -> str:
+    return f"{pair[0] * scale:.{digits}f}–{pair[1] * scale:.{digits}f}" if pair else "–"
+
+
+def headline_cell(r: Optional[dict]) -> str:
+    """Success (mean ± CI, seed range) and mean insertion time of one step of a method."""
+    if r is None:
+        return "n/a"
+    success = pm(r["success"][0], r["success"][1], 100, 0)
+    return f"{success} % (seeds {seeds_range(r['success_range'])}), {pm(r['time'][0], r['time'][1])} s"
+
+
+REFERENCES = (("expert", "scripted expert"),
+              ("demonstrator", "the demonstrator (the expert with the demos' action noise)"))
+
+
+def headline_rows(fig: dict) -> list[tuple[str, str]]:
+    """(what, value) pairs of the headline experiment (benchmarks/sample_efficiency.py)."""
+    v, out = fig["values"], []
+    algos = v["algos"]
+    n_seeds = max((r["n"] for rows in algos.values() for r in rows), default=0)
+    if "gail" in algos:
+        steps = [s for s in (5, 10, 20) if _row(algos["gail"], s)]
+        out.append((f"GAIL (defaults) after {' / '.join(map(str, steps))} episodes: held-out success, "
+                    f"mean insertion time ({n_seeds} seeds: mean ± 95 % CI, seed range)",
+                    "; ".join(headline_cell(_row(algos["gail"], s)) for s in steps)))
+    if "bc" in algos:
+        out.append(("BC on the same 8 demos", headline_cell(_row(algos["bc"], 0))))
+    if "ppo" in algos:
+        steps = [s for s in (20, 100) if _row(algos["ppo"], s)]
+        out.append((f"PPO (task reward) after {' / '.join(map(str, steps))} episodes",
+                    "; ".join(headline_cell(_row(algos["ppo"], s)) for s in steps)))
+    for key, label in REFERENCES:
+        if key in v:
+            e = v[key]
+            success = pm(e["success"][0], e["success"][1], 100, 0)
+            out.append((f"{label} on the same starts", f"{success} %, {pm(e['time'][0], e['time'][1])} s"))
+    return out
+
+
+def friction_rows(fig: dict) -> list[tuple[str, str]]:
+    works, out = fig["values"]["works_in"], []
+    for policy, label in (("expert", "scripted expert"), ("gail", "GAIL (default)")):
+        if policy in works:
+            text = "; ".join(f"{variant}: {rng}" for variant, rng in works[policy].items())
+            out.append((f"friction range the 4-action strategy keeps ≥ 95 % in, {label} "
+                        f"({fig['values']['episodes']} starts per μ)", text))
+    return out
+
+
+def readme_figures(root: Path = ROOT) -> str:
+    """The README's table of generated figures."""
+    lines = ["| figure (6 µm, ±1 mm, ±2°; held-out starts) | value | measured at | command |",
+             "| --- | --- | --- | --- |"]
+    for name, rows in (("headline", headline_rows), ("friction_range", friction_rows)):
+        fig = load(name, root)
+        if fig is None:
+            continue
+        note = provenance_note(fig, root)
+        for what, value in rows(fig):
+            value = value + (f" (**{note}**)" if note else "")
+            lines.append(f"| {what} | {value} | {where(fig)} | `{fig['command']}` |")
+    if len(lines) == 2:
+        lines.append("| (no figure file yet) | | | |")
+    return "\n".join(lines)
+
+
+def results_headline(root: Path = ROOT) -> str:
+    """docs/results.md's headline table: every step of every method, with the seeds' range."""
+    fig = load("headline", root)
+    if fig is None:
+        return "No figure file yet (`docs/figures/headline.json`)."
+    v = fig["values"]
+    note = provenance_note(fig, root)
+    lines = [f"Measured with `{fig['command']}` ({where(fig)}); mean ± 95 % t-interval over seeds and "
+             "the seeds' range, on the same held-out starts (a failure counts its full 30 s)."
+             + (f" **Note: {note}.**" if note else ""), "",
+             "| method | training episodes | seeds | success (%) | success, seed range (%) | "
+             "mean insertion time (s) | time, seed range (s) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for algo, rows in v["algos"].items():
+        for r in rows:
+            success = pm(r["success"][0], r["success"][1], 100, 0)
+            lines.append(f"| {algo} | {r['step']} | {r['n']} | {success} "
+                         f"| {seeds_range(r['success_range'])} | {pm(r['time'][0], r['time'][1])} "
+                         f"| {seeds_range(r['time_range'], 1.0, 1)} |")
+    for key, label in REFERENCES:
+        if key in v:
+            e = v[key]
+            label += f", ε = {e['epsilon']}" if "epsilon" in e else ""
+            lines.append(f"| {label} | – | {e.get('n', 1)} | {pm(e['success'][0], e['success'][1], 100, 0)} "
+                         f"| {seeds_range(e.get('success_range'))} | {pm(e['time'][0], e['time'][1])} "
+                         f"| {seeds_range(e.get('time_range'), 1.0, 1)} |")
+    return "\n".join(lines)
+
+
+#: (file, block) -> its renderer
+BLOCKS: dict[tuple[str, str], Callable[[Path], str]] = {
+    ("README.md", "figures"): readme_figures,
+    ("docs/results.md", "headline"): results_headline,
+}
+
+
+def markers(block: str) -> tuple[str, str]:
+    return f"<!-- figures:{block}: begin -->", f"<!-- figures:{block}: end -->"
+
+
+def render(root: Path = ROOT, check: bool = False) -> list[str]:
+    """Render every block (``check``: only compare); returns ``"file: block"`` of each block
+    that differed from what its JSON renders to (or has no markers)."""
+    differ = []
+    for (file, block), renderer in BLOCKS.items():
+        path = root / file
+        begin, end = markers(block)
+        text = path.read_text() if path.exists() else ""
+        if begin not in text or end not in text:
+            differ.append(f"{file}: {block} (no {begin} ... {end} markers)")
+            continue
+        head, rest = text.split(begin, 1)
+        current, tail = rest.split(end, 1)
+        wanted = "\n" + renderer(root) + "\n"
+        if current != wanted:
+            differ.append(f"{file}: {block}")
+            if not check:
+                path.write_text(head + begin + wanted + end + tail)
+    return differ
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", action="store_true", help="compare only; exit 1 if a block differs")
+    args = parser.parse_args()
+    differ = render(check=args.check)
+    if args.check and differ:
+        print("these blocks differ from what their figure files render to (run python "
+              "benchmarks/figures.py):\n  " + "\n  ".join(differ), file=sys.stderr)
+        sys.exit(1)
+    print("rendered: " + (", ".join(differ) if differ else "nothing changed"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,78 @@
+"""The README's and docs' generated figures match their figure files (docs/figures/*.json),
+and say so when they were measured with other code or outside the lock's environment."""
+
+import importlib
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+from peg_torchrl.provenance import code_digest, environment
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def figures():
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        return importlib.import_module("figures")
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+
+
+def test_every_generated_block_matches_its_figure_files(figures):
+    differ = figures.render(ROOT, check=True)
+    assert not differ, f"{differ}: run python benchmarks/figures.py (or rerun the benchmark)"
+
+
+def _headline(success=0.95, time=12.3):
+    row = {"step": 20, "n": 2, "success": [success, 0.05], "success_range": [0.9, 1.0], "time": [time, 0.4],
+           "time_range": [12.0, 12.6], "per_seed": [[0.9, 12.0], [1.0, 12.6]]}
+    return {"algos": {"gail": [row]}, "expert": {"success": [1.0, None], "time": [10.6, None], "n": 1}}
+
+
+@pytest.fixture
+def tree(tmp_path):
+    """A copy of the package, configs, lock and the files with blocks."""
+    for part in ("peg_torchrl", "conf", "requirements", "docs"):
+        shutil.copytree(ROOT / part, tmp_path / part, ignore=shutil.ignore_patterns("__pycache__", "*.png"))
+    shutil.copy(ROOT / "README.md", tmp_path / "README.md")
+    for stale in (tmp_path / "docs" / "figures").glob("*.json"):
+        stale.unlink()
+    return tmp_path
+
+
+def test_a_typed_number_fails_the_check_until_rendered_again(figures, tree):
+    env = {**environment(), "code": code_digest(tree), "dirty": False}
+    command = "python benchmarks/sample_efficiency.py --seeds 0 1"
+    figures.write("headline", _headline(), command, [env], root=tree)
+    assert set(figures.render(tree)) == {"README.md: figures", "docs/results.md: headline"}
+    assert figures.render(tree, check=True) == []
+    readme = (tree / "README.md").read_text()
+    assert "95 ± 5 % (seeds 90–100), 12.3 ± 0.4 s" in readme and "earlier code" not in readme
+    (tree / "README.md").write_text(readme.replace("12.3 ± 0.4 s", "11.8 ± 0.4 s"))
+    assert figures.render(tree, check=True) == ["README.md: figures"]
+    figures.render(tree)
+    assert figures.render(tree, check=True) == []
+
+
+def test_a_figure_of_other_code_or_versions_says_so_next_to_the_number(figures, tree):
+    old = {**environment(), "code": "0123456789abcdef", "commit": "feedc0ffee" + "0" * 30, "numpy": "1.0.0"}
+    figures.write("headline", _headline(), "python benchmarks/sample_efficiency.py", [old], root=tree)
+    figures.render(tree)
+    readme = (tree / "README.md").read_text()
+    assert "measured with earlier code (commit feedc0ffee, code 0123456789abcdef" in readme
+    assert "measured with numpy 1.0.0 (not the lock's)" in readme
+    results = (tree / "docs" / "results.md").read_text()
+    assert "**Note: measured with earlier code" in results
+    saved = json.loads((tree / "docs" / "figures" / "headline.json").read_text())
+    assert saved["environments"] == [old] and saved["command"].startswith("python benchmarks/")
+
+
+def test_a_block_without_its_markers_is_named(figures, tree):
+    text = (tree / "docs" / "results.md").read_text()
+    (tree / "docs" / "results.md").write_text(text.replace("<!-- figures:headline: end -->", ""))
+    assert figures.render(tree, check=True)[0].startswith("docs/results.md: headline (no ")
