@@ -22,6 +22,7 @@ import argparse
 import hashlib
 import json
 import math
+import shlex
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -84,9 +85,24 @@ TRAIN = {
     # the same demos as the others (recorded in the ideal cell), its 20 episodes randomised
     "gail_dr": ["algo=gail"] + [f"env.randomize.{k}={_list(v)}" for k, v in RANDOMIZE.items()],
 }
-POLICIES = ("expert", "gail", "bc", "gail_dr")
+#: The wrist as a remote centre of compliance (the compliance centre at the peg's tip: the
+#: tool frame of the YRC1000's impedance control set there), which widened the expert's
+#: friction range in benchmarks/friction_range.py: its demos, training and evaluation.
+RCC = {"compliance_offset_mm": 0.0}
+TRAIN["gail_dr_rcc"] = [*TRAIN["gail_dr"], "env.task.controller.compliance_offset_mm=0.0",
+                        "demos.path=data/demos/scripted_rcc"]
+#: policy -> the task settings it is evaluated with (make_env keywords; the default wrist otherwise)
+EVAL_TASK = {"expert_rcc": RCC, "gail_dr_rcc": RCC}
+POLICIES = ("expert", "gail", "bc", "gail_dr", "expert_rcc", "gail_dr_rcc")
+#: the policies of the main table (the others: ``--section``)
+MAIN_POLICIES = ("expert", "gail", "bc", "gail_dr")
 LABELS = {"expert": "scripted expert", "gail": "GAIL (default)", "bc": "BC",
-          "gail_dr": "GAIL + randomisation"}
+          "gail_dr": "GAIL + randomisation", "expert_rcc": "scripted expert, RCC wrist",
+          "gail_dr_rcc": "GAIL + randomisation, RCC wrist"}
+
+
+def is_expert(policy: str) -> bool:
+    return policy.startswith("expert")
 
 
 def compose(overrides):
@@ -137,12 +153,13 @@ def evaluate(policy: str, condition: str, robot, episodes: int, batch: int, poli
 
     torch.set_num_threads(1)
     seed = int(compose([]).eval.seed)
-    env = make_env(seed, num_envs=min(batch, episodes), workers=1, robot=robot)
-    actor = ScriptedExpert(seed=0).as_module() if policy == "expert" else load_eval_policy(policy_file).actor
+    env = make_env(seed, num_envs=min(batch, episodes), workers=1, robot=robot, **EVAL_TASK.get(policy, {}))
+    actor = ScriptedExpert(seed=0).as_module() if is_expert(policy) else load_eval_policy(policy_file).actor
     t0 = time.time()
     summary, results = evaluate_policy(env, actor, episodes, seed, traces=traces)
     env.close()
-    out = {"policy": policy, "condition": condition, "robot": robot, "episodes": episodes, "seed": seed,
+    out = {"policy": policy, "condition": condition, "robot": robot, "task": EVAL_TASK.get(policy, {}),
+           "episodes": episodes, "seed": seed,
            "policy_file": policy_file and str(Path(policy_file).relative_to(ROOT)),
            "policy_sha256": policy_file and _digest(policy_file), "summary": summary.to_dict(),
            "results": [r.to_dict() for r in results], "wall_s": time.time() - t0,
@@ -205,8 +222,9 @@ def success_time(out: dict) -> tuple[float, float]:
     return out["summary"]["success_rate"], (sum(won) / len(won) if won else math.nan)
 
 
-def report(results: dict, policies, names, episodes: int) -> str:
-    lines = [BEGIN, "", f"Measured with `python benchmarks/robustness.py --episodes {episodes}`; each cell: "
+def report(results: dict, policies, names, episodes: int, command: str = "") -> str:
+    command = command or f"python benchmarks/robustness.py --episodes {episodes}"
+    lines = [BEGIN, "", f"Measured with `{command}`; each cell: "
              "success [95 % Wilson interval], mean insertion time (failures at the 30 s limit), jams, "
              f"on the same {episodes} held-out starts (`eval.seed`).", ""]
     lines.append("| condition | " + " | ".join(LABELS[p] for p in policies) + " |")
@@ -331,18 +349,21 @@ def trace_plot(results: dict, policy: str, path: Path):
     return worst
 
 
-def update_doc(section: str) -> None:
+def update_doc(section: str, begin: str = BEGIN, end: str = END) -> None:
     text = DOC.read_text()
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{DOC} has no {BEGIN} ... {END} section to write the results into")
-    head, rest = text.split(BEGIN, 1)
-    DOC.write_text(head + section + rest.split(END, 1)[1])
+    if begin not in text or end not in text:
+        raise SystemExit(f"{DOC} has no {begin} ... {end} section to write the results into")
+    head, rest = text.split(begin, 1)
+    DOC.write_text(head + section + rest.split(end, 1)[1])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    parser.add_argument("--policies", nargs="+", default=list(MAIN_POLICIES), choices=POLICIES)
+    parser.add_argument("--section", default=None,
+                        help="write the report into docs/robustness.md's <!-- robustness.py:SECTION: begin "
+                             "--> section instead of the main one (no plots)")
     parser.add_argument("--conditions", nargs="+", default=None, help="condition names (default: all)")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--batch", type=int, default=25, help="simulations stepped together")
@@ -368,9 +389,9 @@ def main() -> None:
     results = {}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         running = {}
-        files = {"expert": ""}
+        files = {p: "" for p in args.policies if is_expert(p)}
         for p in args.policies:
-            if p != "expert" and not args.report_only:
+            if not is_expert(p) and not args.report_only:
                 running[pool.submit(train_policy, p)] = ("train", p, None)
 
         pending = []  # (priority, policy, condition) of the evaluations whose policy is ready
@@ -393,12 +414,14 @@ def main() -> None:
 
         if args.report_only:
             for p in args.policies:
-                files[p] = "" if p == "expert" else str(OUT / "train" / p / "policy.pt")
-                if p == "expert" or Path(files[p]).exists():
+                files[p] = "" if is_expert(p) else str(OUT / "train" / p / "policy.pt")
+                if is_expert(p) or Path(files[p]).exists():
                     queue(p)
             pending.clear()
-        elif "expert" in args.policies:
-            queue("expert")
+        else:
+            for p in args.policies:
+                if is_expert(p):
+                    queue(p)
         submit()
         while running:
             done, _ = wait(running, return_when=FIRST_COMPLETED)
@@ -413,9 +436,15 @@ def main() -> None:
                     results[(p, name)] = value
                     print(f"{LABELS[p]:22s} {name:24s} {cell(value)}  ({value['wall_s']:.0f} s)", flush=True)
             submit()
-    section = report(results, args.policies, names, args.episodes)
+    shown = [a for a in sys.argv[1:] if a not in ("--report-only", "--no-doc", "--allow-stale")]
+    section = report(results, args.policies, names, args.episodes,
+                     shlex.join(["python", "benchmarks/robustness.py", *shown]))
     print(section)
-    if not args.no_doc:
+    if args.section and not args.no_doc:
+        begin, end = (f"<!-- robustness.py:{args.section}: {edge} -->" for edge in ("begin", "end"))
+        update_doc(section.replace(BEGIN, begin).replace(END, end), begin, end)
+        print(f"wrote {DOC}", file=sys.stderr)
+    elif not args.no_doc:
         plot(results, args.policies, ROOT / "docs" / "robustness.png")
         shown = trace_plot(results, "gail", ROOT / "docs" / "robustness_trace.png")
         if shown is not None:
