@@ -431,7 +431,8 @@ def main() -> None:
         path = write_figure(args.figure, figure_values(table, expert, demonstrator),
                             " ".join(["python", "benchmarks/sample_efficiency.py", *shown]),
                             [r["environment"] for r in runs if r.get("environment")])
-        print(f"wrote {path}", file=sys.stderr)
+        plot(table, path.with_suffix(".png"))
+        print(f"wrote {path} and {path.with_suffix('.png')}", file=sys.stderr)
     docs = Path(args.docs)
     docs.mkdir(parents=True, exist_ok=True)
     plot(table, docs / "results.png")
