@@ -1,6 +1,12 @@
 """The paper's experiment in simulation: GAIL, BC and PPO at 6 µm from 8 scripted demos,
 several seeds, success rate and mean insertion time on fixed held-out starts vs training
-episode; writes ``docs/results.md`` and ``docs/results.png``.
+episode; writes its report (``results.md``, ``results.png``) into ``--docs`` (default
+``outputs/benchmarks/sample_efficiency/docs``) and, with ``--figure NAME``, the figure file
+``docs/figures/NAME.json`` that docs/results.md and the README render (benchmarks/figures.py).
+
+    python benchmarks/sample_efficiency.py --algos gail bc ppo --seeds 0 1 2 3 4 5 6 7 8 9 \
+        --episodes 20 --ppo-episodes 100 --eval-every 5 --ppo-eval-every 20 --eval-episodes 20 \
+        --figure headline                                     # the headline of docs/results.md
 
     python benchmarks/sample_efficiency.py                    # the full experiment (long)
     python benchmarks/sample_efficiency.py --seeds 0 1 --episodes 10 --ppo-episodes 10 \
@@ -377,8 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="peg-train overrides of the gail and gail_bc runs, e.g. algo.loss.lmbda=0.95")
     parser.add_argument("--rerun", action="store_true", help="ignore saved per-run results")
     parser.add_argument("--demos", default=str(ROOT / "data" / "demos" / "scripted"))
-    parser.add_argument("--docs", default=str(ROOT / "docs"),
-                        help="where results.md and results.png are written")
+    parser.add_argument("--docs", default=str(OUT / "docs"),
+                        help="where this run's report (results.md, results.png) is written")
     parser.add_argument("--out", default=str(OUT),
                         help="directory of the per-run results (<algo>_seed<k>/), reused when their "
                              "settings match")
