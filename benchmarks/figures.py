@@ -206,10 +206,45 @@ def results_headline(root: Path = ROOT) -> str:
     return "\n".join(lines)
 
 
+def floating_point(root: Path = ROOT) -> str:
+    """The same GAIL seeds in two environments that differ only in patch releases
+    (``headline.json`` and ``headline_fp.json``): per seed and step, success and time in
+    each, and how far the means move."""
+    a, b = load("headline", root), load("headline_fp", root)
+    if a is None or b is None:
+        return "No figure files yet (`docs/figures/headline.json` and `docs/figures/headline_fp.json`)."
+    from peg_torchrl.provenance import PACKAGES
+
+    env_a, env_b = a["environments"][0], b["environments"][0]
+    changed = [f"{p} {env_a.get(p)} → {env_b.get(p)}" for p in ("python", *PACKAGES)
+               if env_a.get(p) != env_b.get(p)]
+    rows_a = {r["step"]: r for r in a["values"]["algos"].get("gail", [])}
+    rows_b = {r["step"]: r for r in b["values"]["algos"].get("gail", [])}
+    lines = [f"GAIL (defaults), the same seeds, in the headline's environment and in one that differs only "
+             f"in {', '.join(changed) or 'nothing'} (`{b['command']}`; {where(b)}):", "",
+             "| episodes | seeds | success per seed (%): headline → other | mean (%) | "
+             "insertion time per seed (s): headline → other | mean (s) |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for step in sorted(set(rows_a) & set(rows_b)):
+        by_seed = dict(zip(rows_a[step]["seeds"], rows_a[step]["per_seed"]))
+        other = zip(rows_b[step]["seeds"], rows_b[step]["per_seed"])
+        pairs = [(by_seed[seed], theirs) for seed, theirs in other if seed in by_seed]
+        if not pairs:
+            continue
+        n = len(pairs)
+        success = ", ".join(f"{100 * x[0]:.0f} → {100 * y[0]:.0f}" for x, y in pairs)
+        times = ", ".join(f"{x[1]:.1f} → {y[1]:.1f}" for x, y in pairs)
+        means = [sum(pair[i][k] for pair in pairs) / n for i in (0, 1) for k in (0, 1)]
+        lines.append(f"| {step} | {n} | {success} | {100 * means[0]:.0f} → {100 * means[2]:.0f} | {times} | "
+                     f"{means[1]:.2f} → {means[3]:.2f} |")
+    return "\n".join(lines)
+
+
 #: (file, block) -> its renderer
 BLOCKS: dict[tuple[str, str], Callable[[Path], str]] = {
     ("README.md", "figures"): readme_figures,
     ("docs/results.md", "headline"): results_headline,
+    ("docs/results.md", "floating-point"): floating_point,
 }
 
 

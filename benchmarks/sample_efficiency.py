@@ -186,7 +186,8 @@ def aggregate(runs: list[dict]) -> dict:
             pts = [p for r in mine for p in r["curve"] if p["step"] == step]
             rows.append({"step": step, "n": len(pts), "success": mean_ci([p["success"] for p in pts]),
                          "time": mean_ci([p["time"] for p in pts]),
-                         "per_seed": [(p["success"], p["time"]) for p in pts]})
+                         "per_seed": [(p["success"], p["time"]) for p in pts],
+                         "seeds": [r["seed"] for r in mine for p in r["curve"] if p["step"] == step]})
         stale = sorted({f"seed {r['seed']}: {'; '.join(r['stale'])}" for r in mine if r.get("stale")})
         table[algo] = {"rows": rows, "train_wall_s": mean_ci([r["train_wall_s"] for r in mine]),
                        "stale": stale}
@@ -356,7 +357,8 @@ def figure_values(table: dict, expert: dict, demonstrator: Optional[dict]) -> di
                         "success_range": [min(a for a, _ in r["per_seed"]), max(a for a, _ in r["per_seed"])],
                         "time": _finite(r["time"]),
                         "time_range": [min(t for _, t in r["per_seed"]), max(t for _, t in r["per_seed"])],
-                        "per_seed": [list(p) for p in r["per_seed"]]} for r in data["rows"]]
+                        "per_seed": [list(p) for p in r["per_seed"]], "seeds": r["seeds"]}
+                       for r in data["rows"]]
     out = {"algos": algos, "expert": {"success": [expert["success"], None], "time": [expert["time"], None],
                                       "median_s": expert["median"], "n": 1},
            "stale": {algo: data["stale"] for algo, data in table.items() if data["stale"]}}

@@ -30,7 +30,7 @@ def test_every_generated_block_matches_its_figure_files(figures):
 
 def _headline(success=0.95, time=12.3):
     row = {"step": 20, "n": 2, "success": [success, 0.05], "success_range": [0.9, 1.0], "time": [time, 0.4],
-           "time_range": [12.0, 12.6], "per_seed": [[0.9, 12.0], [1.0, 12.6]]}
+           "time_range": [12.0, 12.6], "per_seed": [[0.9, 12.0], [1.0, 12.6]], "seeds": [0, 1]}
     return {"algos": {"gail": [row]}, "expert": {"success": [1.0, None], "time": [10.6, None], "n": 1}}
 
 
@@ -70,6 +70,19 @@ def test_a_figure_of_other_code_or_versions_says_so_next_to_the_number(figures, 
     assert "**Note: measured with earlier code" in results
     saved = json.loads((tree / "docs" / "figures" / "headline.json").read_text())
     assert saved["environments"] == [old] and saved["command"].startswith("python benchmarks/")
+
+
+def test_the_floating_point_block_pairs_the_same_seeds(figures, tree):
+    env = {**environment(), "code": code_digest(tree), "dirty": False}
+    figures.write("headline", _headline(), "python benchmarks/sample_efficiency.py", [env], root=tree)
+    other = _headline()
+    other["algos"]["gail"][0].update(seeds=[1], per_seed=[[1.0, 12.9]], success=[1.0, None], time=[12.9, None])
+    figures.write("headline_fp", other, "python benchmarks/sample_efficiency.py --seeds 1",
+                  [{**env, "numpy": "2.4.5"}], root=tree)
+    figures.render(tree)
+    results = (tree / "docs" / "results.md").read_text()
+    assert f"differs only in numpy {env['numpy']} → 2.4.5" in results
+    assert "| 20 | 1 | 100 → 100 | 100 → 100 | 12.6 → 12.9 | 12.60 → 12.90 |" in results
 
 
 def test_a_block_without_its_markers_is_named(figures, tree):
