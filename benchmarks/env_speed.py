@@ -261,6 +261,9 @@ def main(argv=None) -> int:
     print(f"{'loop':48s} {'steps/s':>9s} {'[min-max]':>13s} {'x real time':>12s} {ref:>14s}")
     for name, rate, lo, hi in rows:
         print(f"{name:48s} {rate:9.0f} {f'[{lo:.0f}-{hi:.0f}]':>13s} {rate * 0.01:12.1f} {rate / dm:14.2f}")
+    from peg_torchrl.provenance import describe, environment
+
+    print(f"measured in: {describe(environment())}")
     return 0
 
 

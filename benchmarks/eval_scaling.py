@@ -201,6 +201,9 @@ def main(argv=None) -> int:
           + ", ".join(f"{w} workers {r:.0f} steps/s ({r / one:.2f}x)" for w, r in rates.items()))
     print(f"measured {time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC, {available_cores()} cores, "
           f"load {os.getloadavg()[0]:.2f}, commit {commit}, mujoco {mujoco.__version__}")
+    from peg_torchrl.provenance import describe, environment
+
+    print(f"measured in: {describe(environment())}")
     return 0
 
 

@@ -710,6 +710,10 @@ def main() -> None:
         share = (steal1 - steal0) / (wall * os.cpu_count()) * 100
         print(f"CPU steal time during the benchmark: {steal1 - steal0:.1f} s over {wall:.0f} s x "
               f"{os.cpu_count()} CPUs ({share:.1f} %)", flush=True)
+    from peg_torchrl.provenance import describe, environment
+
+    results["environment"] = environment()
+    print(f"measured in: {describe(results['environment'])}")
     if args.out:
         args.out.write_text(json.dumps(results, indent=2))
         print(f"saved {args.out}")

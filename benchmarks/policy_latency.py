@@ -87,6 +87,9 @@ def main() -> None:
             print(f"{name:<12} {p50:9.1f} {p99:9.1f} {wall.max():9.1f} {cpu50:9.1f} {cpu99:9.1f}")
     verdict = "met" if worst_p99 <= 1000 else "NOT met"
     print(f"target wall-clock p99 <= 1000 µs: {verdict} (worst p99 {worst_p99:.1f} µs)")
+    from peg_torchrl.provenance import describe, environment
+
+    print(f"measured in: {describe(environment())}")
 
 
 if __name__ == "__main__":

@@ -76,7 +76,8 @@ def test_the_floating_point_block_pairs_the_same_seeds(figures, tree):
     env = {**environment(), "code": code_digest(tree), "dirty": False}
     figures.write("headline", _headline(), "python benchmarks/sample_efficiency.py", [env], root=tree)
     other = _headline()
-    other["algos"]["gail"][0].update(seeds=[1], per_seed=[[1.0, 12.9]], success=[1.0, None], time=[12.9, None])
+    other["algos"]["gail"][0].update(seeds=[1], per_seed=[[1.0, 12.9]], success=[1.0, None],
+                                     time=[12.9, None])
     figures.write("headline_fp", other, "python benchmarks/sample_efficiency.py --seeds 1",
                   [{**env, "numpy": "2.4.5"}], root=tree)
     figures.render(tree)
