@@ -11,6 +11,7 @@ default tilt. Cells whose resolved task config is the same share their episodes.
     python benchmarks/fidelity.py --quick    # a few starts per cell, for development
     python benchmarks/fidelity.py --only grid --workers 16 --json outputs/fidelity.json
     python benchmarks/fidelity.py --only grid --clearances 6 --tilts 2 --rows outputs/bench/rows.jsonl
+    python benchmarks/fidelity.py --only grid --clearances 6 --tilts 2 --no-half-dt --substeps   # the maximum
 
 ``--rows`` keeps every finished episode in a JSON-lines file and skips those already
 there, so a long run can be interrupted and resumed, or split into subsets and merged
@@ -139,6 +140,9 @@ def summarize(rows: list[dict]) -> dict:
         "penetration_substep_max_um": (max(r["penetration_substep_um"] for r in rows)
                                        if all("penetration_substep_um" in r for r in rows) else None),
         "penetration_over_target": sum(r["penetration_um"] > PENETRATION_TARGET_UM for r in rows),
+        "penetration_substep_over_target": (
+            sum(r["penetration_substep_um"] > PENETRATION_TARGET_UM for r in rows)
+            if all("penetration_substep_um" in r for r in rows) else None),
         "physics_errors": sum(r["physics_error"] for r in rows),
         "jam_depth_mm": (float(np.min([r["jam_depth_mm"] for r in jams])),
                          float(np.max([r["jam_depth_mm"] for r in jams]))) if jams else None,
@@ -148,12 +152,13 @@ def summarize(rows: list[dict]) -> dict:
 
 
 def grid_jobs(n_default: int, n_other: int, default_tilt: float,
-              clearances=CLEARANCES_UM, tilts=TILTS_DEG, sets=None, seeds=None) -> list[Job]:
+              clearances=CLEARANCES_UM, tilts=TILTS_DEG, sets=None, seeds=None,
+              half_dt: bool = True) -> list[Job]:
     sets = dict(sets or {})
     base = SimTaskConfig.from_overrides(**sets)
     dt = base.contact.timestep_s
     jobs = []
-    for c, tilt, step in itertools.product(clearances, tilts, (dt, dt / 2)):
+    for c, tilt, step in itertools.product(clearances, tilts, (dt, dt / 2) if half_dt else (dt,)):
         n = n_default if (c == 6.0 and math.isclose(tilt, default_tilt)) else n_other
         cell = ("grid", c, tilt, step)
         overrides = tuple(sorted(dict(sets, clearance_um=c, tilt_range_deg=tilt, timestep_s=step).items()))
@@ -218,6 +223,11 @@ def main(argv=None) -> int:
     parser.add_argument("--no-run", action="store_true",
                         help="simulate nothing: print the tables from the episodes in --rows "
                              "(cells report how many starts they have)")
+    parser.add_argument("--figure", default=None, metavar="NAME",
+                        help="also write the cells' figures to docs/figures/NAME.json "
+                             "(benchmarks/figures.py)")
+    parser.add_argument("--no-half-dt", action="store_true",
+                        help="grid: the default timestep only (no dt/2 column)")
     parser.add_argument("--substeps", action="store_true",
                         help="also read the penetration after every physics substep (slower)")
     parser.add_argument("--set", nargs="+", default=[], metavar="FIELD=VALUE",
@@ -246,7 +256,8 @@ def main(argv=None) -> int:
         n_default = n_other = n_sens = args.starts
     jobs = []
     if args.only in (None, "grid"):
-        jobs += grid_jobs(n_default, n_other, default_tilt, args.clearances, args.tilts, sets, args.seeds)
+        jobs += grid_jobs(n_default, n_other, default_tilt, args.clearances, args.tilts, sets, args.seeds,
+                          half_dt=not args.no_half_dt)
     if args.only in (None, "sensitivity"):
         jobs += sensitivity_jobs(n_sens, args.sensitivity_keys, sets)
     global SUBSTEPS
@@ -347,6 +358,14 @@ def main(argv=None) -> int:
                   f"{fmt_cell(s, 'expert'):>24} [CI {lo * 100:.0f}-{hi * 100:.0f}] | {pen:.2f}")
     print(f"\n{len(todo)} episodes simulated in {time.time() - start:.0f} s with {args.workers} workers")
     print(f"measured in: {describe(MEASURED_IN)}")
+    if args.figure:
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        from figures import write as write_figure
+
+        cells = [{"cell": list(cell), **json.loads(json.dumps(by))} for cell, by in sorted(stats.items())]
+        command = " ".join(["python", "benchmarks/fidelity.py", *(sys.argv[1:] if argv is None else argv)])
+        path = write_figure(args.figure, {"substeps": SUBSTEPS, "cells": cells}, command, [MEASURED_IN])
+        print(f"wrote {path}", file=sys.stderr)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"rows": rows, "stats": {str(k): v for k, v in stats.items()},
