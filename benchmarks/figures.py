@@ -160,11 +160,30 @@ def friction_rows(fig: dict) -> list[tuple[str, str]]:
     return out
 
 
+def penetration_rows(fig: dict) -> list[tuple[str, str]]:
+    """The deepest wall penetration, read once per control step and after every substep."""
+    out = []
+    for cell in fig["values"]["cells"]:
+        kind, clearance, tilt, dt = cell["cell"]
+        policies = [p for p in ("push", "expert") if p in cell]
+        n = sum(cell[p]["n"] for p in policies)
+        step = max(cell[p]["penetration_max_um"] for p in policies)
+        text = f"{step:.2f} µm per step"
+        if all(cell[p].get("penetration_substep_max_um") is not None for p in policies):
+            sub = max(cell[p]["penetration_substep_max_um"] for p in policies)
+            over = sum(cell[p]["penetration_substep_over_target"] for p in policies)
+            text += f" / {sub:.2f} µm per substep ({over} of {n} episodes over 1 µm)"
+        out.append((f"max wall penetration, {clearance:g} µm ±{tilt:g}°, dt {dt * 1e3:g} ms, {n} episodes "
+                     f"({' and '.join(policies)}): read after each 10 ms step / after every substep", text))
+    return out
+
+
 def readme_figures(root: Path = ROOT) -> str:
     """The README's table of generated figures."""
     lines = ["| figure (6 µm, ±1 mm, ±2°; held-out starts) | value | measured at | command |",
              "| --- | --- | --- | --- |"]
-    for name, rows in (("headline", headline_rows), ("friction_range", friction_rows)):
+    for name, rows in (("headline", headline_rows), ("penetration", penetration_rows),
+                       ("friction_range", friction_rows)):
         fig = load(name, root)
         if fig is None:
             continue
