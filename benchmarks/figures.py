@@ -154,7 +154,8 @@ def friction_rows(fig: dict) -> list[tuple[str, str]]:
     works, out = fig["values"]["works_in"], []
     for policy, label in (("expert", "scripted expert"), ("gail", "GAIL (default)")):
         if policy in works:
-            text = "; ".join(f"{variant}: {rng}" for variant, rng in works[policy].items())
+            text = "; ".join(f"{variant}: {rng}" for variant, rng in works[policy].items()
+                             if rng != "not known yet")
             out.append((f"friction range the 4-action strategy keeps ≥ 95 % in, {label} "
                         f"({fig['values']['episodes']} starts per μ)", text))
     return out
@@ -188,9 +189,10 @@ def readme_figures(root: Path = ROOT) -> str:
         if fig is None:
             continue
         note = provenance_note(fig, root)
-        for what, value in rows(fig):
-            value = value + (f" (**{note}**)" if note else "")
-            lines.append(f"| {what} | {value} | {where(fig)} | `{fig['command']}` |")
+        for i, (what, value) in enumerate(rows(fig)):
+            value = value + (f" (**{note}**)" if note and i == 0 else " (the same)" if note else "")
+            at, command = (where(fig), f"`{fig['command']}`") if i == 0 else ("same", "same")
+            lines.append(f"| {what} | {value} | {at} | {command} |")
     if len(lines) == 2:
         lines.append("| (no figure file yet) | | | |")
     return "\n".join(lines)

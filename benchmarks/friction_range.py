@@ -122,7 +122,7 @@ def works_up_to(results: dict, policy: str, variant: str, mus) -> str:
 
 
 def report(results: dict, policies, variants, mus, episodes: int, argv: list) -> str:
-    shown = [a for a in argv if a not in ("--report-only", "--no-doc")]
+    shown = [a for a in argv if a not in ("--report-only", "--no-doc", "--allow-stale")]
     command = shlex.join(["python", "benchmarks/friction_range.py", *shown])
     lines = [BEGIN, "", f"Measured with `{command}`; each cell: success % (jams) on the same {episodes} "
              "held-out starts (`eval.seed`), the 6 µm task otherwise at its defaults; *works in*: the "

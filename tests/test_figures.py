@@ -89,4 +89,4 @@ def test_the_floating_point_block_pairs_the_same_seeds(figures, tree):
 def test_a_block_without_its_markers_is_named(figures, tree):
     text = (tree / "docs" / "results.md").read_text()
     (tree / "docs" / "results.md").write_text(text.replace("<!-- figures:headline: end -->", ""))
-    assert figures.render(tree, check=True)[0].startswith("docs/results.md: headline (no ")
+    assert any(d.startswith("docs/results.md: headline (no ") for d in figures.render(tree, check=True))
