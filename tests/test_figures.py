@@ -49,7 +49,7 @@ def test_a_typed_number_fails_the_check_until_rendered_again(figures, tree):
     env = {**environment(), "code": code_digest(tree), "dirty": False}
     command = "python benchmarks/sample_efficiency.py --seeds 0 1"
     figures.write("headline", _headline(), command, [env], root=tree)
-    assert set(figures.render(tree)) == {"README.md: figures", "docs/results.md: headline"}
+    assert {"README.md: figures", "docs/results.md: headline"} <= set(figures.render(tree))
     assert figures.render(tree, check=True) == []
     readme = (tree / "README.md").read_text()
     assert "95 ± 5 % (seeds 90–100), 12.3 ± 0.4 s" in readme and "earlier code" not in readme

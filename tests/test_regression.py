@@ -5,6 +5,12 @@ the package was reorganised (task contract, config split, layering), compared bi
 A change that is meant to change results updates ``RECORDED`` in the same commit and says
 why; print the new values with ``PEG_PRINT_FINGERPRINTS=1 python -m pytest -q -s
 tests/test_regression.py``.
+
+The trained networks' weights are bit-reproducible on one kind of CPU, not across kinds:
+torch picks other kernels on another instruction set (the same run gives other last bits on
+an Intel Xeon with AVX-512 than on an AMD EPYC, while the demos, the simulated trajectories
+and the held-out episodes stay the same). So their digests are recorded per CPU model
+(:data:`NETWORKS`); on a CPU with none recorded, that one test is skipped, naming the CPU.
 """
 
 import hashlib
@@ -18,6 +24,7 @@ from hydra import compose, initialize_config_module
 from peg_torchrl.conf_schema import register
 from peg_torchrl.data import read_demos
 from peg_torchrl.envs import ScriptedExpert, load, make_env
+from peg_torchrl.provenance import cpu_model
 from peg_torchrl.trainers import load_checkpoint, train
 from peg_torchrl.trainers.common import build_env
 
@@ -28,9 +35,6 @@ PRINT = os.environ.get("PEG_PRINT_FINGERPRINTS") == "1"
 #: Values measured on the tree before the reorganisation (torch 2.13.0, MuJoCo 4.0.1).
 RECORDED = {
     'demos': '9186aa4b29d217e1',
-    'actor': '0f1351ed7802c3f5',
-    'critic': '89f80715442b0c77',
-    'discriminator': '9adb077dc70fa1e4',
     'eval_success_rate': 0.0,
     'eval_episodes': [(False, 250, 'slow', 0.348932326, 2.102352381),
                       (False, 250, 'slow', 0.493685544, 1.035532236),
@@ -38,6 +42,15 @@ RECORDED = {
                       (False, 250, 'slow', 0.178973287, 0.227268949)],
     'dm_control_trajectory': 'e485f520303c0f16',
     'torchrl_trajectory': '3c083270e74c4a77',
+}
+
+
+#: The smoke run's final weights per CPU model (peg_torchrl.provenance.cpu_model()).
+NETWORKS = {
+    "AMD EPYC": {'actor': '0f1351ed7802c3f5', 'critic': '89f80715442b0c77',
+                 'discriminator': '9adb077dc70fa1e4'},
+    "Intel(R) Xeon(R) Processor": {'actor': 'ec8dcee086cd5143', 'critic': 'c97aa8aa0a5ac257',
+                                   'discriminator': 'ba5f6d456f63538c'},
 }
 
 
@@ -81,13 +94,25 @@ def test_smoke_gail_run_reproduces_demos_weights_and_figures(smoke_run):
     demos = read_demos(root / "demos")
     steps = demos.steps
     check("demos", digest(*[steps.get(k) for k in sorted(steps.keys(True, True), key=str)]))
-    state = load_checkpoint(root / "run")["state"]["algo"]
-    for net in ("actor", "critic", "discriminator"):
-        check(net, state_digest(state[net]))
     check("eval_success_rate", result["eval"]["success_rate"])
     episodes = [(e["success"], e["steps"], e["outcome"], round(e["max_penetration_um"], 9),
                  round(e["final_depth_mm"], 9)) for e in result["eval"]["episodes"]]
     check("eval_episodes", episodes)
+
+
+def test_smoke_gail_run_reproduces_its_weights_on_this_cpu(smoke_run):
+    root, _ = smoke_run
+    cpu = cpu_model()
+    state = load_checkpoint(root / "run")["state"]["algo"]
+    digests = {net: state_digest(state[net]) for net in ("actor", "critic", "discriminator")}
+    if PRINT:
+        print(f"    {cpu!r}: {digests!r},")
+        return
+    if cpu not in NETWORKS:
+        capability = torch.backends.cpu.get_cpu_capability()
+        pytest.skip(f"no weights recorded for the CPU {cpu!r} (torch {capability}): "
+                    "PEG_PRINT_FINGERPRINTS=1 prints them for NETWORKS")
+    assert digests == NETWORKS[cpu], f"weights changed on {cpu}: {digests} != recorded {NETWORKS[cpu]}"
 
 
 def test_raw_dm_control_trajectory_is_unchanged():
