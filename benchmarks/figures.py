@@ -26,8 +26,6 @@ from pathlib import Path
 from typing import Optional
 
 ROOT = Path(__file__).resolve().parents[1]
-FIGURES = ROOT / "docs" / "figures"
-LOCK = ROOT / "requirements" / "figures.txt"
 
 
 # --- writing ------------------------------------------------------------------------------------

@@ -99,11 +99,7 @@ def saved(policy: str, variant: str, mu: float, episodes: int, policy_file: str,
 
 
 def write(out: dict) -> None:
-    path = result_path(out["policy"], out["variant"], out["friction"])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(path)
+    robustness.write_result(result_path(out["policy"], out["variant"], out["friction"]), out)
 
 
 def works_up_to(results: dict, policy: str, variant: str, mus) -> str:
@@ -152,14 +148,6 @@ def report(results: dict, policies, variants, mus, episodes: int, argv: list) ->
     lines += ["Measured in: " + "; ".join(", ".join(f"{k} {v}" for k, v in json.loads(e).items())
                                          for e in sorted(envs)), "", END]
     return "\n".join(lines)
-
-
-def update_doc(section: str) -> None:
-    text = DOC.read_text()
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{DOC} has no {BEGIN} ... {END} section to write the results into")
-    head, rest = text.split(BEGIN, 1)
-    DOC.write_text(head + section + rest.split(END, 1)[1])
 
 
 def main() -> None:
@@ -238,7 +226,7 @@ def main() -> None:
     section = report(results, args.policies, args.variants, mus, args.episodes, sys.argv[1:])
     print(section)
     if not args.no_doc:
-        update_doc(section)
+        robustness.update_doc(section, BEGIN, END)
         from figures import write as write_figure
 
         shown = [a for a in sys.argv[1:] if a not in ("--report-only", "--no-doc", "--allow-stale")]

@@ -201,7 +201,11 @@ def saved(policy: str, condition: str, robot, episodes: int, policy_file: str, n
 
 
 def write(out: dict) -> None:
-    path = result_path(out["policy"], out["condition"])
+    write_result(result_path(out["policy"], out["condition"]), out)
+
+
+def write_result(path: Path, out: dict) -> None:
+    """``out`` as JSON at ``path``, atomically (temp file, rename)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1))

@@ -102,18 +102,14 @@ def run(algo: str, seed: int, args) -> dict:
     """One (method, seed) run, or its saved result when ``bench.json`` exists in its run
     dir (so an interrupted benchmark resumes, and disjoint ``--seeds`` can run in parallel
     processes)."""
-    from omegaconf import OmegaConf
-
     from peg_torchrl.trainers import train
 
     run_dir = args.out / f"{algo}_seed{seed}"
     saved = run_dir / "bench.json"
     cfg = compose(overrides(algo, seed, args))
-    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
-    algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
-    simulator = simulator_versions()
+    env_cfg, algo_cfg, _, simulator = settings = run_settings(cfg, algo, seed, args)
     if saved.exists() and not args.rerun:
-        out, problem = reusable(json.loads(saved.read_text()), algo, seed, args)
+        out, problem = reusable(json.loads(saved.read_text()), algo, seed, args, settings)
         if out is not None:
             return out
         print(f"{algo} seed {seed}: the saved run in {run_dir} {problem}: running it again", file=sys.stderr)
@@ -144,16 +140,22 @@ def run(algo: str, seed: int, args) -> dict:
 MEASURED_IN = environment()
 
 
-def reusable(out: dict, algo: str, seed: int, args) -> tuple:
+def run_settings(cfg, algo: str, seed: int, args) -> tuple:
+    """What a saved run must share with this command: the env and algorithm configs, the
+    overrides and the simulator's versions."""
+    from omegaconf import OmegaConf
+
+    return (OmegaConf.to_container(cfg.env, resolve=True), OmegaConf.to_container(cfg.algo, resolve=True),
+            overrides(algo, seed, args), simulator_versions())
+
+
+def reusable(out: dict, algo: str, seed: int, args, settings: Optional[tuple] = None) -> tuple:
     """``(run, None)`` when the saved ``out`` may stand for (``algo``, ``seed``) here, else
     ``(None, why)``: its settings must be this command's and its environment this one
     (:func:`~peg_torchrl.provenance.differences`); with ``--allow-stale`` a run of another
     environment is reused with ``stale`` naming what changed."""
-    from omegaconf import OmegaConf
-
-    cfg = compose(overrides(algo, seed, args))
-    settings = (OmegaConf.to_container(cfg.env, resolve=True), OmegaConf.to_container(cfg.algo, resolve=True),
-                overrides(algo, seed, args), simulator_versions())
+    if settings is None:
+        settings = run_settings(compose(overrides(algo, seed, args)), algo, seed, args)
     recorded = (out.get("env"), out.get("algo_config"), out.get("overrides"), out.get("simulator_versions"))
     if recorded != settings:
         return None, ("used other settings (other episodes, evaluation period, algorithm defaults or MuJoCo "

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from conftest import import_benchmark
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -30,16 +32,6 @@ def test_train_profile_accounts_for_the_whole_run(tmp_path):
     assert "physics" in done.stdout and "wall / physics" in done.stdout
 
 
-def _sample_efficiency():
-    import importlib
-
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        return importlib.import_module("sample_efficiency")
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-
-
 def test_a_saved_sample_efficiency_run_is_reused_only_in_its_own_environment(tmp_path):
     """Another torch (or numpy, torchrl, ...) or another code digest (one line of a trainer)
     makes the benchmark run again; --allow-stale reuses the run, marked; --from-runs applies
@@ -49,7 +41,7 @@ def test_a_saved_sample_efficiency_run_is_reused_only_in_its_own_environment(tmp
     from peg_torchrl.conf_schema import register
 
     register()
-    bench = _sample_efficiency()
+    bench = import_benchmark("sample_efficiency")
     args = bench.build_parser().parse_args(["--demos", str(tmp_path / "demos")])
     cfg = bench.compose(bench.overrides("gail", 0, args))
     saved = {"algo": "gail", "seed": 0, "curve": [], "env": OmegaConf.to_container(cfg.env, resolve=True),
@@ -80,13 +72,7 @@ def test_fidelity_substep_sampling_reads_deeper_without_changing_the_episode():
     """--substeps steps the physics one substep at a time and reads the penetration after
     each: the same episode (stepping 80 substeps at once or one at a time is the same
     physics), a maximum at least the per-step one."""
-    import importlib
-
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        fidelity = importlib.import_module("fidelity")
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
+    fidelity = import_benchmark("fidelity")
     overrides = (("clearance_um", 6.0), ("time_limit_s", 3.0))
     job = fidelity.Job(("grid", 6.0, 2.0, 0.000125), overrides, 1, "expert")
     coarse = fidelity.run_job(job)

@@ -1,13 +1,12 @@
 """The README's and docs' generated figures match their figure files (docs/figures/*.json),
 and say so when they were measured with other code or outside the lock's environment."""
 
-import importlib
 import json
 import shutil
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import import_benchmark
 
 from peg_torchrl.provenance import code_digest, environment
 
@@ -16,16 +15,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def figures():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        return importlib.import_module("figures")
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
+    return import_benchmark("figures")
 
 
 def test_every_generated_block_matches_its_figure_files(figures):
     differ = figures.render(ROOT, check=True)
-    assert not differ, f"{differ}: run python benchmarks/figures.py (or rerun the benchmark)"
+    assert not differ, f"{differ} differ from docs/figures/: render them with python benchmarks/figures.py"
 
 
 def _headline(success=0.95, time=12.3):
