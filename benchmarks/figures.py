@@ -20,12 +20,14 @@ import argparse
 import datetime
 import json
 import math
+import shlex
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Optional
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.append(str(Path(__file__).resolve().parent))  # the benchmarks whose tables render here
 
 
 # --- writing ------------------------------------------------------------------------------------
@@ -46,6 +48,18 @@ def write(name: str, values: dict, command: str, environments: list, root: Path 
     tmp.write_text(json.dumps(payload, indent=1, sort_keys=False) + "\n")
     tmp.replace(path)
     return path
+
+
+def add_figure_argument(parser: argparse.ArgumentParser) -> None:
+    """``--figure NAME``: the option every benchmark that writes a figure file takes."""
+    parser.add_argument("--figure", default=None, metavar="NAME",
+                        help="also write docs/figures/NAME.json, which the README and docs render "
+                             "(python benchmarks/figures.py)")
+
+
+def command_line(script: str, argv: Optional[list] = None) -> str:
+    """The command that ran ``benchmarks/<script>`` with ``argv`` (default: this process's)."""
+    return shlex.join(["python", f"benchmarks/{script}", *(sys.argv[1:] if argv is None else argv)])
 
 
 def load(name: str, root: Path = ROOT) -> Optional[dict]:
@@ -177,12 +191,20 @@ def penetration_rows(fig: dict) -> list[tuple[str, str]]:
     return out
 
 
+def readme_rows() -> list[tuple[str, Callable[[dict], list]]]:
+    """(figure file, its rows) of the README's table, in order: the learning figures here, the
+    speed and latency figures of ``speed_figures.py``."""
+    from speed_figures import ROWS as SPEED_ROWS
+
+    return [("headline", headline_rows), ("penetration", penetration_rows),
+            ("friction_range", friction_rows), *SPEED_ROWS]
+
+
 def readme_figures(root: Path = ROOT) -> str:
     """The README's table of generated figures."""
     lines = ["| figure (6 µm, ±1 mm, ±2°; held-out starts) | value | measured at | command |",
              "| --- | --- | --- | --- |"]
-    for name, rows in (("headline", headline_rows), ("penetration", penetration_rows),
-                       ("friction_range", friction_rows)):
+    for name, rows in readme_rows():
         fig = load(name, root)
         if fig is None:
             continue
@@ -259,11 +281,37 @@ def floating_point(root: Path = ROOT) -> str:
     return "\n".join(lines)
 
 
+def measured_in(fig: dict) -> str:
+    """The environments of ``fig``, every key but the core count, for the line under a table."""
+    envs = sorted({", ".join(f"{k} {v}" for k, v in sorted(e.items()) if k != "cores")
+                   for e in fig["environments"]})
+    return "Measured in: " + "; ".join(envs)
+
+
+def benchmark_block(name: str, script: str) -> Callable[[Path], str]:
+    """The renderer of a block that ``benchmarks/<script>.py``'s ``report(values, command)``
+    writes from ``docs/figures/<name>.json``, with the provenance note and environments."""
+    def render_block(root: Path = ROOT) -> str:
+        fig = load(name, root)
+        if fig is None:
+            return f"No figure file yet (`docs/figures/{name}.json`: `python benchmarks/{script}.py`)."
+        import importlib
+
+        text = importlib.import_module(script).report(fig["values"], fig["command"])
+        note = provenance_note(fig, root)
+        return "\n" + text + (f"\n\n**Note: {note}.**" if note else "") + "\n\n" + measured_in(fig) + "\n"
+
+    return render_block
+
+
 #: (file, block) -> its renderer
 BLOCKS: dict[tuple[str, str], Callable[[Path], str]] = {
     ("README.md", "figures"): readme_figures,
     ("docs/results.md", "headline"): results_headline,
     ("docs/results.md", "floating-point"): floating_point,
+    ("docs/robustness.md", "robustness"): benchmark_block("robustness", "robustness"),
+    ("docs/robustness.md", "robustness_rcc"): benchmark_block("robustness_rcc", "robustness"),
+    ("docs/robustness.md", "friction_range"): benchmark_block("friction_range", "friction_range"),
 }
 
 

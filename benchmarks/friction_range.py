@@ -2,7 +2,8 @@
 expert and the default GAIL policy on the same held-out starts at each friction μ, with the
 default wrist and wiggle and with a softer rotational wrist, a remote-centre-compliance (RCC)
 wrist (compliance centre at the tip), a stronger wiggle, and RCC with the stronger wiggle.
-Prints the table and writes the friction section of docs/robustness.md.
+Prints the tables and writes them as ``docs/figures/friction_range.json``, from which
+benchmarks/figures.py renders the friction section of docs/robustness.md.
 
     python benchmarks/friction_range.py                         # the full sweep, 50 starts each
     python benchmarks/friction_range.py --policies expert --mu 0.1 0.3 --variants "RCC wrist" --episodes 20
@@ -33,8 +34,6 @@ import robustness  # noqa: E402  (its training, policy loading and result checks
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "outputs" / "benchmarks" / "friction_range"
-DOC = ROOT / "docs" / "robustness.md"
-BEGIN, END = "<!-- friction_range.py: begin -->", "<!-- friction_range.py: end -->"
 
 MU = (0.04, 0.06, 0.08, 0.1, 0.15, 0.2, 0.3)
 #: variant -> task overrides (``make_env`` keywords); the defaults: K_θ 1 N·m/rad, the
@@ -117,37 +116,38 @@ def works_up_to(results: dict, policy: str, variant: str, mus) -> str:
     return f"μ ≤ {top:g}" if top != mus[-1] else f"μ ≤ {top:g} (all measured)"
 
 
-def report(results: dict, policies, variants, mus, episodes: int, argv: list) -> str:
-    shown = [a for a in argv if a not in ("--report-only", "--no-doc", "--allow-stale")]
-    command = shlex.join(["python", "benchmarks/friction_range.py", *shown])
-    lines = [BEGIN, "", f"Measured with `{command}`; each cell: success % (jams) on the same {episodes} "
+def figure_values(results: dict, policies, variants, mus, episodes: int) -> dict:
+    """The values of ``docs/figures/friction_range.json`` (benchmarks/figures.py renders
+    docs/robustness.md's friction tables from them with :func:`report`)."""
+    return {"episodes": episodes, "mu": list(mus),
+            "works_in": {p: {v: works_up_to(results, p, v, mus) for v in variants} for p in policies},
+            "cells": [{"policy": p, "variant": v, "friction": mu, "success": r["summary"]["success_rate"],
+                       "success_ci95": r["summary"]["success_ci95"],
+                       "jams": r["summary"]["outcomes"].get("jam", 0), "stale": r.get("stale", [])}
+                      for (p, v, mu), r in sorted(results.items())]}
+
+
+def report(values: dict, command: str) -> str:
+    """The tables of the friction figure file (``values``: :func:`figure_values`)."""
+    mus, episodes, works = values["mu"], values["episodes"], values["works_in"]
+    cells = {(c["policy"], c["variant"], c["friction"]): c for c in values["cells"]}
+    lines = [f"Measured with `{command}`; each cell: success % (jams) on the same {episodes} "
              "held-out starts (`eval.seed`), the 6 µm task otherwise at its defaults; *works in*: the "
              f"friction range, from μ {mus[0]:g} up, where success stays ≥ {WORKS * 100:.0f} %.", ""]
-    for p in policies:
+    for p, by_variant in works.items():
         lines += [f"**{robustness.LABELS[p]}**", "",
                   "| wrist, wiggle | " + " | ".join(f"μ {mu:g}" for mu in mus) + " | works in |",
                   "|---" * (len(mus) + 2) + "|"]
-        for v in variants:
-            row = []
-            for mu in mus:
-                out = results.get((p, v, mu))
-                if out is None:
-                    row.append("n/a")
-                    continue
-                s = out["summary"]
-                row.append(f"{s['success_rate'] * 100:.0f} % ({s['outcomes'].get('jam', 0)})")
-            works = works_up_to(results, p, v, mus)
-            lines.append(f"| {v} ({DESCRIBE[v]}) | " + " | ".join(row) + f" | {works} |")
+        for v, works_in in by_variant.items():
+            row = [f"{c['success'] * 100:.0f} % ({c['jams']})" if (c := cells.get((p, v, mu))) else "n/a"
+                   for mu in mus]
+            lines.append(f"| {v} ({DESCRIBE[v]}) | " + " | ".join(row) + f" | {works_in} |")
         lines.append("")
-    envs = {json.dumps({k: v for k, v in r["environment"].items() if k != "cores"}, sort_keys=True)
-            for r in results.values()}
-    stale = sorted({"; ".join(r["stale"]) for r in results.values() if r.get("stale")})
+    stale = sorted({"; ".join(c["stale"]) for c in values["cells"] if c.get("stale")})
     if stale:
         lines += ["**Stale** (reused with `--allow-stale`, measured in another environment than the tree "
                   "that wrote this report): " + " / ".join(stale) + ".", ""]
-    lines += ["Measured in: " + "; ".join(", ".join(f"{k} {v}" for k, v in json.loads(e).items())
-                                         for e in sorted(envs)), "", END]
-    return "\n".join(lines)
+    return "\n".join(lines).rstrip()
 
 
 def main() -> None:
@@ -223,24 +223,16 @@ def main() -> None:
                     print(f"{p:7s} {v:22s} μ {mu:<5g} {s['success_rate'] * 100:4.0f} % "
                           f"({s['outcomes'].get('jam', 0)} jams, {value['wall_s']:.0f} s)", flush=True)
             submit()
-    section = report(results, args.policies, args.variants, mus, args.episodes, sys.argv[1:])
-    print(section)
+    shown = [a for a in sys.argv[1:] if a not in ("--report-only", "--no-doc", "--allow-stale")]
+    command = shlex.join(["python", "benchmarks/friction_range.py", *shown])
+    values = figure_values(results, args.policies, args.variants, mus, args.episodes)
+    print(report(values, command))
     if not args.no_doc:
-        robustness.update_doc(section, BEGIN, END)
-        from figures import write as write_figure
+        import figures
 
-        shown = [a for a in sys.argv[1:] if a not in ("--report-only", "--no-doc", "--allow-stale")]
-        values = {"episodes": args.episodes, "mu": mus,
-                  "works_in": {p: {v: works_up_to(results, p, v, mus) for v in args.variants}
-                               for p in args.policies},
-                  "cells": [{"policy": p, "variant": v, "friction": mu,
-                             "success": r["summary"]["success_rate"],
-                             "success_ci95": r["summary"]["success_ci95"],
-                             "jams": r["summary"]["outcomes"].get("jam", 0), "stale": r.get("stale", [])}
-                            for (p, v, mu), r in sorted(results.items())]}
-        command = shlex.join(["python", "benchmarks/friction_range.py", *shown])
-        path = write_figure("friction_range", values, command, [r["environment"] for r in results.values()])
-        print(f"wrote {DOC} and {path}", file=sys.stderr)
+        path = figures.write("friction_range", values, command, [r["environment"] for r in results.values()])
+        figures.render()
+        print(f"wrote {path} and rendered docs/robustness.md", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -2,8 +2,10 @@
 the default GAIL policy, BC and GAIL trained with domain randomisation (the same 8 demos'
 seeds, the same 20 episodes), each on the same held-out starts under each factor of the
 cell alone at two levels and under the full ``yrc1000`` preset: success with its 95 %
-interval, mean insertion time, jams. Writes the results section of docs/robustness.md and
-docs/robustness.png (success and time against each factor) and prints the table.
+interval, mean insertion time, jams. Prints the tables and writes them as the figure file
+``docs/figures/robustness.json`` (``--section NAME``: ``robustness_NAME.json``), from which
+benchmarks/figures.py renders docs/robustness.md's tables, and docs/robustness.png (success
+and time against each factor).
 
     python benchmarks/robustness.py                       # trains what is missing, 100 starts
     python benchmarks/robustness.py --jobs 2 --episodes 100
@@ -30,8 +32,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "outputs" / "benchmarks" / "robustness"
-DOC = ROOT / "docs" / "robustness.md"
-BEGIN, END = "<!-- robustness.py: begin -->", "<!-- robustness.py: end -->"
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/figures.py
+
+
+def figure_name(section=None) -> str:
+    """The figure file of the main table (``robustness``) or of ``--section NAME``."""
+    return "robustness" if section is None else f"robustness_{section}"
 
 #: The F/T sensor's errors in the yrc1000 preset (its stress level: five times each).
 SENSOR = {"force_noise_n": 0.1, "torque_noise_nm": 0.005, "force_bias_n": 0.2, "torque_bias_nm": 0.01,
@@ -213,11 +219,8 @@ def write_result(path: Path, out: dict) -> None:
 
 
 # --- the report -----------------------------------------------------------------------------------
-def cell(out: dict) -> str:
-    s = out["summary"]
-    lo, hi = s["success_ci95"]
-    return (f"{s['success_rate'] * 100:.0f} % [{lo * 100:.0f}, {hi * 100:.0f}], "
-            f"{s['insertion_time_mean_s']:.1f} s, {s['outcomes'].get('jam', 0)} jams")
+#: the episode's drawn friction, under ``yrc1000``: the bins the report slices success by
+FRICTION_BINS = ((0.04, 0.06), (0.06, 0.08), (0.08, 0.1))
 
 
 def success_time(out: dict) -> tuple[float, float]:
@@ -226,66 +229,90 @@ def success_time(out: dict) -> tuple[float, float]:
     return out["summary"]["success_rate"], (sum(won) / len(won) if won else math.nan)
 
 
-def report(results: dict, policies, names, episodes: int, command: str = "") -> str:
-    command = command or f"python benchmarks/robustness.py --episodes {episodes}"
-    lines = [BEGIN, "", f"Measured with `{command}`; each cell: "
-             "success [95 % Wilson interval], mean insertion time (failures at the 30 s limit), jams, "
-             f"on the same {episodes} held-out starts (`eval.seed`).", ""]
+def summarise(out: dict) -> dict:
+    """One (policy, condition) result as the figure file keeps it: success, its interval,
+    the mean insertion time (failures at the limit) and of the successes, jams, and under a
+    randomised cell the successes per bin of the episode's drawn friction."""
+    s = out["summary"]
+    cell = {"policy": out["policy"], "condition": out["condition"], "episodes": out["episodes"],
+            "success": s["success_rate"], "success_ci95": list(s["success_ci95"]),
+            "time_mean_s": s["insertion_time_mean_s"], "time_successes_mean_s": success_time(out)[1],
+            "jams": s["outcomes"].get("jam", 0), "stale": list(out.get("stale") or [])}
+    episodes = out["results"]
+    if episodes and episodes[0].get("cell"):
+        bins = []
+        for lo, hi in FRICTION_BINS:
+            inside = [e for e in episodes if lo <= e["cell"]["friction"] < hi or
+                      (hi == FRICTION_BINS[-1][1] and e["cell"]["friction"] == hi)]
+            bins.append([sum(e["success"] for e in inside), len(inside)])
+        cell["friction_bins"] = bins
+    return cell
+
+
+def figure_values(results: dict, policies, names, episodes: int) -> dict:
+    """The values of ``docs/figures/robustness[_SECTION].json`` (benchmarks/figures.py renders
+    docs/robustness.md's tables from them with :func:`report`)."""
+    return {"episodes": episodes, "policies": list(policies), "conditions": list(names),
+            "cells": [summarise(results[(p, n)]) for p in policies for n in names if (p, n) in results]}
+
+
+def _cell_text(c: dict) -> str:
+    lo, hi = c["success_ci95"]
+    return (f"{c['success'] * 100:.0f} % [{lo * 100:.0f}, {hi * 100:.0f}], "
+            f"{c['time_mean_s']:.1f} s, {c['jams']} jams")
+
+
+def report(values: dict, command: str) -> str:
+    """The tables of one robustness figure file (``values``: :func:`figure_values`)."""
+    policies, names, episodes = values["policies"], values["conditions"], values["episodes"]
+    cells = {(c["policy"], c["condition"]): c for c in values["cells"]}
+    lines = [f"Measured with `{command}`; each cell: success [95 % Wilson interval], mean insertion time "
+             f"(failures at the 30 s limit), jams, on the same {episodes} held-out starts (`eval.seed`).", ""]
     lines.append("| condition | " + " | ".join(LABELS[p] for p in policies) + " |")
     lines.append("|---" * (len(policies) + 1) + "|")
     for name in names:
-        row = [cell(results[(p, name)]) if (p, name) in results else "n/a" for p in policies]
+        row = [_cell_text(cells[(p, name)]) if (p, name) in cells else "n/a" for p in policies]
         lines.append(f"| {name} | " + " | ".join(row) + " |")
     lines += ["", "The `yrc1000` cell against the ideal one (the target: a randomisation-trained GAIL "
               "policy at ≥ 95 % and ≤ 1.2× its ideal-cell time; time: the mean of the successes):", ""]
     lines.append("| policy | ideal: success, time | yrc1000: success, time | time ratio |")
     lines.append("|---|---|---|---|")
     for p in policies:
-        if (p, "ideal") in results and (p, "yrc1000") in results:
-            (s0, t0), (s1, t1) = success_time(results[(p, "ideal")]), success_time(results[(p, "yrc1000")])
-            lines.append(f"| {LABELS[p]} | {s0 * 100:.0f} %, {t0:.2f} s | {s1 * 100:.0f} %, {t1:.2f} s | "
-                         f"{t1 / t0:.2f}× |")
+        if (p, "ideal") in cells and (p, "yrc1000") in cells:
+            a, b = cells[(p, "ideal")], cells[(p, "yrc1000")]
+            t0, t1 = a["time_successes_mean_s"], b["time_successes_mean_s"]
+            lines.append(f"| {LABELS[p]} | {a['success'] * 100:.0f} %, {t0:.2f} s | "
+                         f"{b['success'] * 100:.0f} %, {t1:.2f} s | {t1 / t0:.2f}× |")
     lines += ["", "What breaks first (the factor whose stress level costs the most success):", ""]
     for p in policies:
-        if (p, "ideal") not in results:
+        if (p, "ideal") not in cells:
             continue
-        base = results[(p, "ideal")]["summary"]["success_rate"]
-        drops = []
-        for factor in FACTORS:
-            key = (p, f"{factor}: stress")
-            if key in results:
-                drops.append((base - results[key]["summary"]["success_rate"], factor))
+        base = cells[(p, "ideal")]["success"]
+        drops = [(base - cells[(p, f"{f}: stress")]["success"], f)
+                 for f in FACTORS if (p, f"{f}: stress") in cells]
         if len(drops) < len(FACTORS):
             lines.append(f"- {LABELS[p]}: not known yet ({len(drops)} of the {len(FACTORS)} factors' stress "
                          "levels measured)")
-        elif drops:
+        else:
             drop, factor = max(drops)
             lines.append(f"- {LABELS[p]}: {factor} (−{drop * 100:.0f} points at its stress level)")
-    sliced = [p for p in policies
-              if (p, "yrc1000") in results and results[(p, "yrc1000")]["results"][0].get("cell")]
+    sliced = [p for p in policies if "friction_bins" in cells.get((p, "yrc1000"), {})]
     if sliced:
-        bins = ((0.04, 0.06), (0.06, 0.08), (0.08, 0.1))
-        lines += ["", "Under `yrc1000`, success by the episode's friction (drawn in 0.04–0.1; each "
-                  "episode's cell values are in its record):", "",
-                  "| policy | " + " | ".join(f"μ {lo:g}–{hi:g}" for lo, hi in bins) + " |",
-                  "|---" * (len(bins) + 1) + "|"]
+        lo_all, hi_all = FRICTION_BINS[0][0], FRICTION_BINS[-1][1]
+        lines += ["", f"Under `yrc1000`, success by the episode's friction (drawn in {lo_all:g}–{hi_all:g}; "
+                  "each episode's cell values are in its record):", "",
+                  "| policy | " + " | ".join(f"μ {lo:g}–{hi:g}" for lo, hi in FRICTION_BINS) + " |",
+                  "|---" * (len(FRICTION_BINS) + 1) + "|"]
         for p in sliced:
-            episodes = results[(p, "yrc1000")]["results"]
-            row = []
-            for lo, hi in bins:
-                inside = [e for e in episodes if lo <= e["cell"]["friction"] < hi or
-                          (hi == bins[-1][1] and e["cell"]["friction"] == hi)]
-                won = sum(e["success"] for e in inside)
-                row.append(f"{won}/{len(inside)}" if inside else "–")
+            row = [f"{won}/{n}" if n else "–" for won, n in cells[(p, "yrc1000")]["friction_bins"]]
             lines.append(f"| {LABELS[p]} | " + " | ".join(row) + " |")
-    envs = {json.dumps({k: v for k, v in r["environment"].items() if k != "cores"}, sort_keys=True)
-            for r in results.values()}
-    stale = sorted({"; ".join(r["stale"]) for r in results.values() if r.get("stale")})
+    stale = sorted({"; ".join(c["stale"]) for c in values["cells"] if c.get("stale")})
     if stale:
         lines += ["", "**Stale** (reused with `--allow-stale`, measured in another environment than the "
                   "tree that wrote this report): " + " / ".join(stale) + "."]
-    lines += ["", "Measured in: " + "; ".join(
-        ", ".join(f"{k} {v}" for k, v in json.loads(e).items()) for e in sorted(envs)), "", END]
+    if values.get("trace"):
+        lines += ["", f"![GAIL (default), start 0: the ideal cell and {values['trace']}]"
+                  "(robustness_trace.png)"]
     return "\n".join(lines)
 
 
@@ -353,21 +380,14 @@ def trace_plot(results: dict, policy: str, path: Path):
     return worst
 
 
-def update_doc(section: str, begin: str = BEGIN, end: str = END) -> None:
-    text = DOC.read_text()
-    if begin not in text or end not in text:
-        raise SystemExit(f"{DOC} has no {begin} ... {end} section to write the results into")
-    head, rest = text.split(begin, 1)
-    DOC.write_text(head + section + rest.split(end, 1)[1])
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policies", nargs="+", default=list(MAIN_POLICIES), choices=POLICIES)
     parser.add_argument("--section", default=None,
-                        help="write the report into docs/robustness.md's <!-- robustness.py:SECTION: begin "
-                             "--> section instead of the main one (no plots)")
+                        help="write docs/figures/robustness_SECTION.json (docs/robustness.md's "
+                             "<!-- figures:robustness_SECTION: ... --> block) instead of the main "
+                             "table's robustness.json (no plots)")
     parser.add_argument("--conditions", nargs="+", default=None, help="condition names (default: all)")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--batch", type=int, default=25, help="simulations stepped together")
@@ -438,24 +458,24 @@ def main() -> None:
                 else:
                     write(value)
                     results[(p, name)] = value
-                    print(f"{LABELS[p]:22s} {name:24s} {cell(value)}  ({value['wall_s']:.0f} s)", flush=True)
+                    print(f"{LABELS[p]:22s} {name:24s} {_cell_text(summarise(value))}  "
+                          f"({value['wall_s']:.0f} s)", flush=True)
             submit()
     shown = [a for a in sys.argv[1:] if a not in ("--report-only", "--no-doc", "--allow-stale")]
-    section = report(results, args.policies, names, args.episodes,
-                     shlex.join(["python", "benchmarks/robustness.py", *shown]))
-    print(section)
-    if args.section and not args.no_doc:
-        begin, end = (f"<!-- robustness.py:{args.section}: {edge} -->" for edge in ("begin", "end"))
-        update_doc(section.replace(BEGIN, begin).replace(END, end), begin, end)
-        print(f"wrote {DOC}", file=sys.stderr)
-    elif not args.no_doc:
+    command = shlex.join(["python", "benchmarks/robustness.py", *shown])
+    values = figure_values(results, args.policies, names, args.episodes)
+    if not args.section and not args.no_doc:
         plot(results, args.policies, ROOT / "docs" / "robustness.png")
-        shown = trace_plot(results, "gail", ROOT / "docs" / "robustness_trace.png")
-        if shown is not None:
-            section = section.replace(END, f"![GAIL (default), start 0: the ideal cell and {shown}]"
-                                           f"(robustness_trace.png)\n\n{END}")
-        update_doc(section)
-        print(f"wrote {DOC} and docs/robustness.png", file=sys.stderr)
+        values["trace"] = trace_plot(results, "gail", ROOT / "docs" / "robustness_trace.png")
+    print(report(values, command))
+    if not args.no_doc:
+        import figures
+
+        name = figure_name(args.section)
+        path = figures.write(name, values, command, [r["environment"] for r in results.values()])
+        figures.render()
+        plots = "" if args.section else " and docs/robustness.png"
+        print(f"wrote {path}{plots}, rendered docs/robustness.md", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,92 @@
+"""docs/robustness.md's tables come from their figure files: robustness.py and
+friction_range.py reduce their per-cell results to small JSON values, and the tables are
+rendered from those values alone (benchmarks/figures.py), with their provenance."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+from conftest import import_benchmark
+
+from peg_torchrl.provenance import code_digest, environment
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def robustness():
+    return import_benchmark("robustness")
+
+
+@pytest.fixture(scope="module")
+def friction_range():
+    return import_benchmark("friction_range")
+
+
+@pytest.fixture(scope="module")
+def figures():
+    return import_benchmark("figures")
+
+
+def _result(policy, condition, won, n=10, time=12.0, jams=0, frictions=None):
+    episodes = [{"success": i < won, "duration_s": time if i < won else 30.0,
+                 **({"cell": {"friction": frictions[i]}} if frictions else {})} for i in range(n)]
+    rate = won / n
+    return {"policy": policy, "condition": condition, "episodes": n, "environment": environment(),
+            "summary": {"success_rate": rate, "success_ci95": [max(0.0, rate - 0.2), min(1.0, rate + 0.1)],
+                        "insertion_time_mean_s": (won * time + (n - won) * 30.0) / n,
+                        "outcomes": {"jam": jams}},
+            "results": episodes}
+
+
+def test_the_tables_render_from_the_summarised_values(robustness):
+    names = ["ideal", *[f"{f}: stress" for f in robustness.FACTORS], "yrc1000"]
+    results = {("gail_dr", name): _result("gail_dr", name, 10 if name == "ideal" else 9) for name in names}
+    results[("gail_dr", "lag: stress")] = _result("gail_dr", "lag: stress", 4, jams=5)
+    mus = [0.05] * 4 + [0.07] * 3 + [0.09] * 3
+    results[("gail_dr", "yrc1000")] = _result("gail_dr", "yrc1000", 8, time=13.2, frictions=mus)
+    results[("expert", "ideal")] = _result("expert", "ideal", 10, time=10.0)
+    values = robustness.figure_values(results, ["expert", "gail_dr"], names, 10)
+    assert len(values["cells"]) == len(names) + 1  # only what was measured
+    text = robustness.report(values, "python benchmarks/robustness.py --episodes 10")
+    assert "`python benchmarks/robustness.py --episodes 10`" in text
+    assert "| lag: stress | n/a | 40 % [20, 50], 22.8 s, 5 jams |" in text
+    assert "| GAIL + randomisation | 100 %, 12.00 s | 80 %, 13.20 s | 1.10× |" in text
+    assert "- GAIL + randomisation: lag (−60 points at its stress level)" in text
+    assert "| GAIL + randomisation | 4/4 | 3/3 | 1/3 |" in text  # the yrc1000 episodes by drawn μ
+    assert "- scripted expert: not known yet (0 of the 8 factors' stress levels measured)" in text
+
+
+def test_the_friction_tables_render_from_the_values(friction_range):
+    mus = [0.04, 0.06, 0.1]
+    results = {("expert", "default", mu): {**_result("expert", "default", won), "stale": []}
+               for mu, won in zip(mus, (10, 10, 8))}
+    values = friction_range.figure_values(results, ["expert"], ["default", "RCC wrist"], mus, 10)
+    assert values["works_in"] == {"expert": {"default": "μ ≤ 0.06", "RCC wrist": "not known yet"}}
+    text = friction_range.report(values, "python benchmarks/friction_range.py --episodes 10")
+    assert "| 100 % (0) | 100 % (0) | 80 % (0) | μ ≤ 0.06 |" in text
+    assert "| RCC wrist (compliance centre at the tip (0 mm)) | n/a | n/a | n/a | not known yet |" in text
+
+
+@pytest.fixture
+def tree(tmp_path):
+    for part in ("peg_torchrl", "conf", "requirements", "docs"):
+        shutil.copytree(ROOT / part, tmp_path / part, ignore=shutil.ignore_patterns("__pycache__", "*.png"))
+    shutil.copy(ROOT / "README.md", tmp_path / "README.md")
+    return tmp_path
+
+
+def test_a_robustness_figure_of_other_code_says_so_and_a_typed_number_fails(robustness, figures, tree):
+    results = {("expert", "ideal"): _result("expert", "ideal", 9)}
+    values = robustness.figure_values(results, ["expert"], ["ideal"], 10)
+    old = {**environment(), "code": "0123456789abcdef", "commit": "feedc0de" * 5, "dirty": False}
+    figures.write("robustness", values, "python benchmarks/robustness.py --episodes 10", [old], root=tree)
+    assert "docs/robustness.md: robustness" in figures.render(tree)
+    doc = (tree / "docs" / "robustness.md").read_text()
+    assert "| ideal | 90 % [70, 100], 13.8 s, 0 jams |" in doc
+    assert ("measured with earlier code (commit feedc0defe, code 0123456789abcdef; "
+            f"this tree: {code_digest(tree)})") in doc
+    assert "Measured in: code 0123456789abcdef, commit feedc0de" in doc
+    assert figures.render(tree, check=True) == []
+    (tree / "docs" / "robustness.md").write_text(doc.replace("| ideal | 90 %", "| ideal | 95 %"))
+    assert figures.render(tree, check=True) == ["docs/robustness.md: robustness"]
