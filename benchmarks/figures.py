@@ -311,6 +311,7 @@ BLOCKS: dict[tuple[str, str], Callable[[Path], str]] = {
     ("docs/results.md", "floating-point"): floating_point,
     ("docs/robustness.md", "robustness"): benchmark_block("robustness", "robustness"),
     ("docs/robustness.md", "robustness_rcc"): benchmark_block("robustness_rcc", "robustness"),
+    ("docs/robustness.md", "jamming"): benchmark_block("jamming", "jamming"),
     ("docs/robustness.md", "friction_range"): benchmark_block("friction_range", "friction_range"),
 }
 

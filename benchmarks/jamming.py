@@ -1,8 +1,9 @@
 """The contact physics against theory: a plain push of a tilted peg, simulated on a grid of
 friction, start tilt, clearance and the wrist's compliance-centre height, against Whitney's
 quasi-static analysis of compliantly supported rigid parts (two-point contact, jamming and
-wedging). Prints the table (where simulation and theory agree) and writes the jamming
-section of docs/robustness.md.
+wedging). Prints the table (where simulation and theory agree) and writes it as
+``docs/figures/jamming.json``, from which benchmarks/figures.py renders the jamming section of
+docs/robustness.md.
 
     python benchmarks/jamming.py                      # the full grid
     python benchmarks/jamming.py --mu 0.06 0.3 --tilt 1 2 --clearance 6 --offset 30
@@ -27,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shlex
 import sys
 from pathlib import Path
 
@@ -34,8 +36,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "outputs" / "benchmarks" / "jamming"
-DOC = ROOT / "docs" / "robustness.md"
-BEGIN, END = "<!-- jamming.py: begin -->", "<!-- jamming.py: end -->"
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # benchmarks/figures.py
 
 
 def theory(mu: float, tilt_deg: float, clearance_um: float, offset_mm: float, *, peg_mm: float = 10.0,
@@ -125,14 +126,23 @@ def _mm(value) -> str:
     return "–" if value is None else f"{value:.2f}"
 
 
-def report(rows: list, argv: list) -> str:
-    """The markdown section: per clearance, a row per (compliance centre, μ), a column per
-    start tilt; each cell the theory's outcome (and depth, mm from the hole's top) over the
-    simulation's (where it stopped), and whether they agree."""
+def figure_values(rows: list) -> dict:
+    """The values of ``docs/figures/jamming.json``: per grid point what the report shows."""
+    keep = {"theory": ("outcome", "jam_mm", "two_point_mm", "wedge_possible"), "sim": ("outcome", "stall_mm")}
+    return {"rows": [{**{k: r[k] for k in ("mu", "tilt_deg", "clearance_um", "offset_mm", "agree")},
+                      **{part: {k: r[part].get(k) for k in keys} for part, keys in keep.items()}}
+                     for r in rows]}
+
+
+def report(values: dict, command: str) -> str:
+    """The markdown tables of ``values`` (:func:`figure_values`): per clearance, a row per
+    (compliance centre, μ), a column per start tilt; each cell the theory's outcome (and
+    depth, mm from the hole's top) over the simulation's (where it stopped), and whether they
+    agree."""
+    rows = values["rows"]
     mark = {"yes": "✓", "not wedged": "✓ (not wedged)", "no": "✗", "yes, deeper": "✓ (deeper)",
             "yes, shallower": "✓ (shallower)"}
-    command = f"python benchmarks/jamming.py {' '.join(argv)}".rstrip()
-    lines = [BEGIN, "", f"Measured with `{command}`: a plain "
+    lines = [f"Measured with `{command}`: a plain "
              "push (10 N, no wiggle) from the tip centred 1 mm above the hole, tilted about one axis; "
              "each cell: theory (depth where it stops, mm from the hole's top: the chamfer is the first "
              "1 mm) / simulation (where it stopped).", ""]
@@ -166,7 +176,7 @@ def report(rows: list, argv: list) -> str:
     lines += [f"Agreement: {yes} of {n} grid points. Of the {len(definite)} the theory decides (insert or "
               f"jam), {sum(r['agree'] != 'no' for r in definite)} agree; at the {len(possible)} where it "
               f"says wedging is possible, the push stopped at {wedged} (at the two-point contact's depth "
-              f"where marked ✓) and went in at {len(possible) - wedged}.", "", END]
+              f"where marked ✓) and went in at {len(possible) - wedged}."]
     return "\n".join(lines)
 
 
@@ -198,24 +208,26 @@ def main() -> None:
         if changed:
             raise SystemExit(f"{OUT / 'grid.json'} was measured in another environment "
                              f"({'; '.join(changed)}): run the grid again")
-        rows, argv = saved["rows"], saved["argv"]
+        rows, argv, measured_in = saved["rows"], saved["argv"], saved["environment"]
     else:
+        measured_in = environment()
         rows, argv = simulate_grid(args), sys.argv[1:]
         OUT.mkdir(parents=True, exist_ok=True)
-        (OUT / "grid.json").write_text(json.dumps({"rows": rows, "environment": environment(), "argv": argv},
+        (OUT / "grid.json").write_text(json.dumps({"rows": rows, "environment": measured_in, "argv": argv},
                                                   indent=1))
     n = len(rows)
     yes = sum(r["agree"] != "no" for r in rows)
     print(f"agree on {yes}/{n} grid points")
-    section = report(rows, [a for a in argv if a not in ("--no-doc", "--report-only")])
-    print(section)
+    shown = [a for a in argv if a not in ("--no-doc", "--report-only")]
+    command = shlex.join(["python", "benchmarks/jamming.py", *shown])
+    values = figure_values(rows)
+    print(report(values, command))
     if not args.no_doc:
-        text = DOC.read_text()
-        if BEGIN not in text or END not in text:
-            raise SystemExit(f"{DOC} has no {BEGIN} ... {END} section to write the grid into")
-        head, rest = text.split(BEGIN, 1)
-        DOC.write_text(head + section + rest.split(END, 1)[1])
-        print(f"wrote {DOC}", file=sys.stderr)
+        import figures
+
+        path = figures.write("jamming", values, command, [measured_in])
+        figures.render()
+        print(f"wrote {path}, rendered docs/robustness.md", file=sys.stderr)
 
 
 def simulate_grid(args) -> list:

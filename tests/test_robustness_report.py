@@ -90,3 +90,20 @@ def test_a_robustness_figure_of_other_code_says_so_and_a_typed_number_fails(robu
     assert figures.render(tree, check=True) == []
     (tree / "docs" / "robustness.md").write_text(doc.replace("| ideal | 90 %", "| ideal | 95 %"))
     assert figures.render(tree, check=True) == ["docs/robustness.md: robustness"]
+
+
+def test_the_jamming_table_renders_from_the_values():
+    jamming = import_benchmark("jamming")
+    th = jamming.theory(0.3, 2.0, 6.0, 30.0)
+    rows = [{"mu": 0.3, "tilt_deg": 2.0, "clearance_um": 6.0, "offset_mm": 30.0, "theory": th,
+             "sim": {"outcome": "stall", "stall_mm": th["two_point_mm"], "time_s": None}, "agree": "yes"},
+            {"mu": 0.3, "tilt_deg": 0.25, "clearance_um": 6.0, "offset_mm": 30.0,
+             "theory": jamming.theory(0.3, 0.25, 6.0, 30.0),
+             "sim": {"outcome": "insert", "stall_mm": None, "time_s": 4.0}, "agree": "no"}]
+    values = jamming.figure_values(rows)
+    assert set(values["rows"][0]["sim"]) == {"outcome", "stall_mm"}  # only what the table shows
+    text = jamming.report(values, "python benchmarks/jamming.py --mu 0.3")
+    depth = th["jam_mm"] if th["outcome"] == "jam" else th["two_point_mm"]
+    row = next(line for line in text.splitlines() if line.startswith("| 30 mm, 0.3 | "))
+    assert row.endswith(f"| {th['outcome']} {depth:.2f} / stop {th['two_point_mm']:.2f} ✓ |")  # tilt 2°, last
+    assert "Agreement: 1 of 2 grid points." in text
