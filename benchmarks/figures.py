@@ -148,6 +148,9 @@ def headline_rows(fig: dict) -> list[tuple[str, str]]:
         out.append((f"GAIL (defaults) after {' / '.join(map(str, steps))} episodes: held-out success, "
                     f"mean insertion time ({n_seeds} seeds: mean ± 95 % CI, seed range)",
                     "; ".join(headline_cell(_row(algos["gail"], s)) for s in steps)))
+    first = _row(algos.get("gail", []), 0)
+    if first is not None:
+        out.append(("the same GAIL policies untrained (episode 0)", headline_cell(first)))
     if "bc" in algos:
         out.append(("BC on the same 8 demos", headline_cell(_row(algos["bc"], 0))))
     if "ppo" in algos:
@@ -188,6 +191,34 @@ def penetration_rows(fig: dict) -> list[tuple[str, str]]:
             text += f" / {sub:.2f} µm per substep ({over} of {n} episodes over 1 µm)"
         out.append((f"max wall penetration, {clearance:g} µm ±{tilt:g}°, dt {dt * 1e3:g} ms, {n} episodes "
                      f"({' and '.join(policies)}): read after each 10 ms step / after every substep", text))
+        if "push" in cell:
+            push = cell["push"]
+            out.append((f"plain push, the same cell: jams / succeeds ({push['n']} starts)",
+                        f"{pct(push['jam'])} / {pct(push['success'])}"))
+        if "expert" in cell:
+            e = cell["expert"]
+            lo, hi = e["success_ci95"]
+            out.append(("`ScriptedExpert`, the same cell: success, insertion time median / p90 "
+                        f"({e['n']} starts)",
+                        f"{pct(e['success'])} (95 % CI {100 * lo:.0f}–{100 * hi:.0f}), "
+                        f"{e['time_median_s']:.1f} s / {e['time_p90_s']:.1f} s"))
+    return out
+
+
+def timestep_rows(fig: dict) -> list[tuple[str, str]]:
+    """Halving the physics timestep: the change of the plain push's and the expert's success
+    per (clearance, tilt) cell of a fidelity grid run with its dt/2 column."""
+    cells = {tuple(c["cell"]): c for c in fig["values"]["cells"]}
+    out = []
+    for (kind, clearance, tilt, dt), cell in sorted(cells.items()):
+        half = cells.get((kind, clearance, tilt, dt / 2))
+        if half is None:
+            continue
+        change = [f"{100 * (half[p]['success'] - cell[p]['success']):+.0f}".replace("-", "−")
+                  for p in ("push", "expert") if p in cell and p in half]
+        n = cell.get("push", cell.get("expert"))["n"]
+        out.append((f"halving the timestep ({dt * 1e3:g} → {dt * 5e2:g} ms), {clearance:g} µm ±{tilt:g}°, "
+                    f"{n} starts: change of push / expert success", " / ".join(change) + " points"))
     return out
 
 
@@ -196,7 +227,7 @@ def readme_rows() -> list[tuple[str, Callable[[dict], list]]]:
     speed and latency figures of ``speed_figures.py``."""
     from speed_figures import ROWS as SPEED_ROWS
 
-    return [("headline", headline_rows), ("penetration", penetration_rows),
+    return [("headline", headline_rows), ("penetration", penetration_rows), ("timestep", timestep_rows),
             ("friction_range", friction_rows), *SPEED_ROWS]
 
 

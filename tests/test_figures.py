@@ -85,3 +85,14 @@ def test_a_block_without_its_markers_is_named(figures, tree):
     text = (tree / "docs" / "results.md").read_text()
     (tree / "docs" / "results.md").write_text(text.replace("<!-- figures:headline: end -->", ""))
     assert any(d.startswith("docs/results.md: headline (no ") for d in figures.render(tree, check=True))
+
+
+def test_the_timestep_row_compares_each_cell_with_its_half_timestep(figures):
+    cell = {"cell": ["grid", 6.0, 2.0, 0.000125], "push": {"n": 100, "success": 0.53},
+            "expert": {"n": 100, "success": 0.99}}
+    half = {"cell": ["grid", 6.0, 2.0, 0.0000625], "push": {"n": 100, "success": 0.61},
+            "expert": {"n": 100, "success": 0.98}}
+    alone = {"cell": ["grid", 25.0, 2.0, 0.000125], "push": {"n": 100, "success": 0.9}}
+    rows = figures.timestep_rows({"values": {"cells": [cell, half, alone]}})
+    assert rows == [("halving the timestep (0.125 → 0.0625 ms), 6 µm ±2°, 100 starts: change of push / "
+                     "expert success", "+8 / −1 points")]
