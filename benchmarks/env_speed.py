@@ -6,6 +6,10 @@ the default 6 µm task, so every loop simulates the same contacts.
     python benchmarks/env_speed.py [--steps 3000] [--batch 1 8 32] [--repeats 3]
     python benchmarks/env_speed.py --mj-options     # raw mj_step under other MuJoCo options
     python benchmarks/env_speed.py --transforms --batch 1 20   # what each transform costs per call
+    python benchmarks/env_speed.py --steps 1000 --batch 1 8 16 --repeats 3 --figure env_speed
+
+``--figure NAME`` also writes the env loops' rates to ``docs/figures/NAME.json``
+(``benchmarks/speed_figures.py`` renders the README's rows from it).
 
 ``--mj-options`` times only the physics, with one MuJoCo option changed per loop: what the
 solver settings could buy towards a faster simulation. Every variant but the default
@@ -27,6 +31,10 @@ import torch  # noqa: E402
 from torchrl.envs import DMControlWrapper  # noqa: E402
 
 from peg_torchrl.envs import ScriptedExpert, SimTaskConfig, load, make_env  # noqa: E402
+from peg_torchrl.provenance import describe, environment  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from figures import add_figure_argument, command_line, write  # noqa: E402
 
 
 def record_actions(seed: int, steps: int) -> list[int]:
@@ -228,7 +236,10 @@ def main(argv=None) -> int:
                         help="only the per-call cost of each transform (and of the env step without physics)")
     parser.add_argument("--mj-options", action="store_true",
                         help="only raw mj_step, under MuJoCo option variants (ratios to the default)")
+    add_figure_argument(parser)
     args = parser.parse_args(argv)
+    if args.figure and (args.transforms or args.mj_options):
+        parser.error("--figure records the env loops: not with --transforms or --mj-options")
     torch.set_num_threads(1)
     cfg = SimTaskConfig()
     actions = record_actions(args.seed, args.steps)
@@ -248,6 +259,7 @@ def main(argv=None) -> int:
         loops = env_loops(actions, seed, cfg.n_substeps, args.batch)
     # Round robin, median per loop: a shared machine's speed drifts over minutes, and the
     # ratios to the dm_control loop should compare loops run at the same time.
+    load_average = os.getloadavg()
     rates: dict = {name: [] for name, _ in loops}
     for _ in range(args.repeats):
         for name, fn in loops:
@@ -261,9 +273,18 @@ def main(argv=None) -> int:
     print(f"{'loop':48s} {'steps/s':>9s} {'[min-max]':>13s} {'x real time':>12s} {ref:>14s}")
     for name, rate, lo, hi in rows:
         print(f"{name:48s} {rate:9.0f} {f'[{lo:.0f}-{hi:.0f}]':>13s} {rate * 0.01:12.1f} {rate / dm:14.2f}")
-    from peg_torchrl.provenance import describe, environment
-
-    print(f"measured in: {describe(environment())}")
+    print(f"load average before the loops: {' / '.join(f'{x:.2f}' for x in load_average)} (1 / 5 / 15 min)")
+    measured_in = environment()
+    print(f"measured in: {describe(measured_in)}")
+    if args.figure:
+        values = {"steps": args.steps, "batches": args.batch, "repeats": args.repeats, "seed": args.seed,
+                  "timestep_ms": cfg.contact.timestep_s * 1e3, "substeps": cfg.n_substeps,
+                  "load_average": list(load_average), "reference": rows[1][0],
+                  "loops": [{"loop": name, "steps_per_s": rate, "steps_per_s_min": lo, "steps_per_s_max": hi,
+                             "x_real_time": rate * 0.01, "vs_dm_control": rate / dm}
+                            for name, rate, lo, hi in rows]}
+        path = write(args.figure, values, command_line("env_speed.py", argv), [measured_in])
+        print(f"wrote {path}", file=sys.stderr)
     return 0
 
 

@@ -39,9 +39,14 @@ process), in real time (100 Hz, the 30 ms watchdog):
     python benchmarks/link.py --only rtt --backend both   # round trip: Python emulator and C controller
     python benchmarks/link.py --only busy --backend both  # links lost with 0, 1, 2 busy processes
     python benchmarks/link.py --only late                 # a slow caller, with and without hold_periods
+    python benchmarks/link.py --figure link   # everything, and its figures to docs/figures/link.json
 
 Task: 50 µm clearance, 3 mm deep hole, 2.5 s episodes (the scripted expert inserts in
 about 1.2 s); safety limit 8 N downward against the 10 N push, so the clamp is active.
+
+``--figure NAME`` writes the round trip, the loop rate and the cut → safe-stop latency (with
+the load and whether the round trip polled or slept for its replies) to
+``docs/figures/NAME.json``, which ``benchmarks/speed_figures.py`` renders into the README.
 """
 
 from __future__ import annotations
@@ -70,6 +75,9 @@ from peg_torchrl.robot import ControllerUnreachable, FaultConfig, FaultProxy, Li
 from peg_torchrl.robot.link import ControllerLink, LinkConfig
 from peg_torchrl.robot.machine import cpu_steal_s
 from peg_torchrl.robot.protocol import MAX_SEQ, Command, ControllerState, Mode, Status, decode, encode_command
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from figures import add_figure_argument, command_line, write  # noqa: E402
 
 TASK_ARGS = ["clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5"]
 TASK = dict(clearance_um=50.0, task={"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}})
@@ -598,7 +606,19 @@ def fuzz(port: int, n: int, seed: int) -> dict:
             "pc_dropped_malformed": malformed, "link_lost_meanwhile": lost}
 
 
-def main() -> None:
+def figure_values(args, results: dict) -> dict:
+    """The figure file's values: the round trip (HOLD and RUN), the loop rate and the cut →
+    safe-stop latency as printed, and how they were measured (polling or sleeping for the
+    replies, the load, the CPUs)."""
+    return {"round_trip_replies": "polling" if args.reply_spin > 0 else "sleeping in select",
+            "reply_spin_s": args.reply_spin, "rtt_exchanges": args.rtt,
+            "load_average": list(results["load_average"]), "cpus": results["cpus"],
+            "rt_priority": results["rt_priority"], "link_options": dict(LINK_OPTIONS),
+            "round_trip": results["round_trip"], "cut": results["cut"],
+            "cpu_steal_s": results.get("cpu_steal_s"), "sections": [s for s in SECTIONS if s in args.only]}
+
+
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS), help="sections to run")
     ap.add_argument("--rtt", type=int, default=1000, help="exchanges per round-trip measurement")
@@ -633,8 +653,11 @@ def main() -> None:
                     help="run this process (the PC's link) under SCHED_FIFO at this priority (1-99; needs "
                          "CAP_SYS_NICE)")
     ap.add_argument("--out", type=Path, default=None, help="write the results as JSON")
-    args = ap.parse_args()
+    add_figure_argument(ap)
+    args = ap.parse_args(argv)
     only = set(args.only)
+    if args.figure and not {"rtt", "cut"} <= only:
+        ap.error("--figure records the round trip and the cut: --only must include rtt and cut")
     LINK_OPTIONS.update(reply_spin_s=args.reply_spin, hold_periods=args.hold_periods,
                         thread_priority=args.thread_priority)
     if args.rt_priority is not None:
@@ -713,10 +736,17 @@ def main() -> None:
     from peg_torchrl.provenance import describe, environment
 
     results["environment"] = environment()
+    print(f"load average before the benchmark: {' / '.join(f'{x:.2f}' for x in results['load_average'])} "
+          f"(1 / 5 / 15 min), {results['cpus']} CPUs")
     print(f"measured in: {describe(results['environment'])}")
     if args.out:
         args.out.write_text(json.dumps(results, indent=2))
         print(f"saved {args.out}")
+    if args.figure:
+        path = write(args.figure, figure_values(args, results), command_line("link.py", argv),
+                     [results["environment"]])
+        print(f"wrote {path}", file=sys.stderr)
+    return 0
 
 
 def shared(args, only: set, results: dict) -> None:
@@ -788,4 +818,4 @@ def shared(args, only: set, results: dict) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

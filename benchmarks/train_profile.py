@@ -5,6 +5,7 @@ checkpoint and log I/O. A table of seconds and fractions that sums to the wall t
     python benchmarks/train_profile.py                 # the default peg-train (GAIL, 20 episodes)
     python benchmarks/train_profile.py --quick         # experiment=smoke
     python benchmarks/train_profile.py -- env.workers=1 algo.episodes=5   # any peg-train overrides
+    python benchmarks/train_profile.py --workers 1 auto --figure train_profile   # two runs, back to back
 
 Each category is charged the time spent in its functions, minus the time of any category
 called inside them (an exclusive attribution: the physics inside an evaluation counts as
@@ -24,6 +25,10 @@ worker it is the wall time of the parallel calls. The categories:
 - ``checkpoint and log I/O``: checkpoints, metrics, the logger, the exported policy, plots;
 - ``setup``: demonstrations (recorded when missing), envs, networks;
 - ``other``: the rest (the training loop itself, imports after the start).
+
+``--workers W [W ...]`` profiles one run per value (``env.workers=W`` after the overrides),
+back to back; ``--figure NAME`` also writes each run's wall, training and physics-only time
+and its held-out result to ``docs/figures/NAME.json`` (``benchmarks/speed_figures.py``).
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ import functools
 import json
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -45,6 +51,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parent.parent
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from figures import add_figure_argument, command_line, write  # noqa: E402
 
 CATEGORIES = ("physics", "task Python", "TorchRL env, transforms, rollout", "policy inference",
               "PPO update", "discriminator", "held-out evaluation", "checkpoint and log I/O", "setup",
@@ -200,6 +209,7 @@ def profile(overrides: list[str], run_dir: Path) -> dict:
             "physics_calls": clock.physics_calls, "wall_over_physics": wall / physics if physics else None,
             "train_wall_s": result.get("train_wall_s"), "eval_success_rate": ev.get("success_rate"),
             "eval_insertion_time_mean_s": ev.get("insertion_time_mean_s"),
+            "eval_episodes": ev.get("n_episodes"),
             "workers": cfg.env.get("workers"), "provenance": provenance()}
 
 
@@ -225,23 +235,64 @@ def print_table(report: dict) -> None:
           f"commit {p['commit']}{dirty}, torch {p['torch']}, torchrl {p['torchrl']}, mujoco {p['mujoco']}")
 
 
+def figure_values(reports: list[dict]) -> dict:
+    """The figure file's values: per run, the times and the held-out result it printed."""
+    runs = []
+    for r in reports:
+        physics = r["seconds"]["physics"]
+        runs.append({"overrides": r["overrides"], "workers": r["workers"], "wall_s": r["wall_s"],
+                     "train_wall_s": r["train_wall_s"], "physics_s": physics,
+                     "wall_over_physics": r["wall_over_physics"], "control_steps": r["control_steps"],
+                     "control_steps_per_physics_s": r["control_steps"] / physics if physics else None,
+                     "eval_episodes": r.get("eval_episodes"), "eval_success_rate": r["eval_success_rate"],
+                     "eval_insertion_time_mean_s": r["eval_insertion_time_mean_s"],
+                     "seconds": r["seconds"], "load_avg_1min": r["provenance"]["load_avg_1min"],
+                     "date_utc": r["provenance"]["date_utc"]})
+    return {"runs": runs}
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="experiment=smoke instead of the default run")
-    parser.add_argument("--json", type=Path, help="also write the report here")
+    parser.add_argument("--json", type=Path, help="also write the report here (a list with --workers)")
     parser.add_argument("--run-dir", type=Path, help="keep the run here (not a temp dir)")
+    parser.add_argument("--workers", nargs="+", default=None, metavar="W",
+                        help="one run per value, back to back, with env.workers=W after the overrides")
+    add_figure_argument(parser)
     parser.add_argument("overrides", nargs="*", help="peg-train overrides (after --)")
     args = parser.parse_args(argv)
     overrides = (["experiment=smoke"] if args.quick else []) + list(args.overrides)
-    if args.run_dir is not None:
-        report = profile(overrides, args.run_dir)
+    if args.workers is None:
+        if args.run_dir is not None:
+            report = profile(overrides, args.run_dir)
+        else:
+            with tempfile.TemporaryDirectory(prefix="train_profile_") as tmp:
+                report = profile(overrides, Path(tmp) / "run")
+        print_table(report)
+        reports = [report]
     else:
-        with tempfile.TemporaryDirectory(prefix="train_profile_") as tmp:
-            report = profile(overrides, Path(tmp) / "run")
-    print_table(report)
+        reports = [run_alone(args, [*overrides, f"env.workers={w}"], k) for k, w in enumerate(args.workers)]
     if args.json:
-        args.json.write_text(json.dumps(report, indent=2))
+        args.json.write_text(json.dumps(reports[0] if args.workers is None else reports, indent=2))
+    if args.figure:
+        extra = ("date_utc", "host", "load_avg_1min")  # in the values
+        environments = [{k: v for k, v in r["provenance"].items() if k not in extra} for r in reports]
+        path = write(args.figure, figure_values(reports), command_line("train_profile.py", argv),
+                     environments)
+        print(f"wrote {path}", file=sys.stderr)
     return 0
+
+
+def run_alone(args, overrides: list[str], k: int) -> dict:
+    """One profiled run in a process of its own (the clock patches the library's classes
+    once per process); its table goes to this one's output, its report is returned."""
+    with tempfile.TemporaryDirectory(prefix="train_profile_") as tmp:
+        out = Path(tmp) / "report.json"
+        cmd = [sys.executable, os.path.abspath(__file__), "--json", str(out)]
+        if args.run_dir is not None:
+            cmd += ["--run-dir", str(args.run_dir / f"run{k}")]
+        subprocess.run([*cmd, "--", *overrides], check=True)
+        return json.loads(out.read_text())
 
 
 if __name__ == "__main__":
