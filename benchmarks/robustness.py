@@ -122,9 +122,20 @@ def compose(overrides):
         return hydra_compose(config_name="config", overrides=overrides)
 
 
+def trained_elsewhere(policy: Path) -> list[str]:
+    """What differs between the environment ``policy`` (a ``policy.pt``) was trained in and
+    this one (versions, code digest, CPU); a file that records none differs in everything."""
+    import torch
+
+    from peg_torchrl.provenance import differences, environment
+
+    recorded = torch.load(policy, map_location="cpu", weights_only=False).get("environment")
+    return ["no environment recorded"] if not recorded else differences(recorded, environment())
+
+
 def train_policy(name: str) -> str:
     """The policy file of ``name``, trained now when its run has not finished (an
-    interrupted run is started again)."""
+    interrupted run is started again) or was trained in another environment or code."""
     import shutil
 
     import torch
@@ -134,7 +145,11 @@ def train_policy(name: str) -> str:
     torch.set_num_threads(1)
     run_dir = OUT / "train" / name
     policy = run_dir / "policy.pt"
-    if not policy.exists():
+    changed = trained_elsewhere(policy) if policy.exists() else []
+    if changed:
+        print(f"{policy} was trained in another environment ({'; '.join(changed)}): training it again",
+              file=sys.stderr, flush=True)
+    if not policy.exists() or changed:
         shutil.rmtree(run_dir, ignore_errors=True)
         cfg = compose([*TRAIN[name], "seed=0", "progress=false", "env.workers=1"])
         t0 = time.time()

@@ -107,3 +107,15 @@ def test_the_jamming_table_renders_from_the_values():
     row = next(line for line in text.splitlines() if line.startswith("| 30 mm, 0.3 | "))
     assert row.endswith(f"| {th['outcome']} {depth:.2f} / stop {th['two_point_mm']:.2f} ✓ |")  # tilt 2°, last
     assert "Agreement: 1 of 2 grid points." in text
+
+
+def test_a_policy_trained_in_another_environment_is_trained_again(robustness, tmp_path):
+    import torch
+
+    here, old, bare = tmp_path / "here.pt", tmp_path / "old.pt", tmp_path / "bare.pt"
+    torch.save({"environment": environment(), "state_dict": {}}, here)
+    torch.save({"environment": {**environment(), "code": "0123456789abcdef"}, "state_dict": {}}, old)
+    torch.save({"state_dict": {}}, bare)
+    assert robustness.trained_elsewhere(here) == []
+    assert any("0123456789abcdef" in change for change in robustness.trained_elsewhere(old))
+    assert robustness.trained_elsewhere(bare) == ["no environment recorded"]
