@@ -125,11 +125,10 @@ def compose(overrides):
 def trained_elsewhere(policy: Path) -> list[str]:
     """What differs between the environment ``policy`` (a ``policy.pt``) was trained in and
     this one (versions, code digest, CPU); a file that records none differs in everything."""
-    import torch
-
+    from peg_torchrl.artifacts.policy import read_policy_file
     from peg_torchrl.provenance import differences, environment
 
-    recorded = torch.load(policy, map_location="cpu", weights_only=False).get("environment")
+    recorded = read_policy_file(policy).get("environment")
     return ["no environment recorded"] if not recorded else differences(recorded, environment())
 
 

@@ -112,10 +112,13 @@ def test_the_jamming_table_renders_from_the_values():
 def test_a_policy_trained_in_another_environment_is_trained_again(robustness, tmp_path):
     import torch
 
+    from peg_torchrl.artifacts.policy import FORMAT
+
     here, old, bare = tmp_path / "here.pt", tmp_path / "old.pt", tmp_path / "bare.pt"
-    torch.save({"environment": environment(), "state_dict": {}}, here)
-    torch.save({"environment": {**environment(), "code": "0123456789abcdef"}, "state_dict": {}}, old)
-    torch.save({"state_dict": {}}, bare)
+    torch.save({"format": FORMAT, "environment": environment(), "state_dict": {}}, here)
+    other = {**environment(), "code": "0123456789abcdef"}
+    torch.save({"format": FORMAT, "environment": other, "state_dict": {}}, old)
+    torch.save({"format": FORMAT, "state_dict": {}}, bare)
     assert robustness.trained_elsewhere(here) == []
     assert any("0123456789abcdef" in change for change in robustness.trained_elsewhere(old))
     assert robustness.trained_elsewhere(bare) == ["no environment recorded"]
