@@ -360,10 +360,11 @@ def main(argv=None) -> int:
     print(f"measured in: {describe(MEASURED_IN)}")
     if args.figure:
         sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        from figures import command_line
         from figures import write as write_figure
 
         cells = [{"cell": list(cell), **json.loads(json.dumps(by))} for cell, by in sorted(stats.items())]
-        command = " ".join(["python", "benchmarks/fidelity.py", *(sys.argv[1:] if argv is None else argv)])
+        command = command_line("fidelity.py", argv)
         path = write_figure(args.figure, {"substeps": SUBSTEPS, "cells": cells}, command, [MEASURED_IN])
         print(f"wrote {path}", file=sys.stderr)
     if args.json:

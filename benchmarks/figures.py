@@ -57,9 +57,16 @@ def add_figure_argument(parser: argparse.ArgumentParser) -> None:
                              "(python benchmarks/figures.py)")
 
 
-def command_line(script: str, argv: Optional[list] = None) -> str:
-    """The command that ran ``benchmarks/<script>`` with ``argv`` (default: this process's)."""
-    return shlex.join(["python", f"benchmarks/{script}", *(sys.argv[1:] if argv is None else argv)])
+# Flags that change how a benchmark reports or reuses saved results, not what it measures:
+# left out of the command a figure names, so that the command reproduces the figure.
+NOT_MEASURING = ("--report-only", "--no-doc", "--allow-stale", "--from-runs")
+
+
+def command_line(script: str, argv: Optional[list] = None, drop: tuple = NOT_MEASURING) -> str:
+    """The command that ran ``benchmarks/<script>`` with ``argv`` (default: this process's),
+    without the flags in ``drop`` (flags without a value)."""
+    argv = sys.argv[1:] if argv is None else argv
+    return shlex.join(["python", f"benchmarks/{script}", *(a for a in argv if a not in drop)])
 
 
 def load(name: str, root: Path = ROOT) -> Optional[dict]:

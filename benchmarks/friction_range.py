@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -223,8 +222,9 @@ def main() -> None:
                     print(f"{p:7s} {v:22s} μ {mu:<5g} {s['success_rate'] * 100:4.0f} % "
                           f"({s['outcomes'].get('jam', 0)} jams, {value['wall_s']:.0f} s)", flush=True)
             submit()
-    shown = [a for a in sys.argv[1:] if a not in ("--report-only", "--no-doc", "--allow-stale")]
-    command = shlex.join(["python", "benchmarks/friction_range.py", *shown])
+    from figures import command_line
+
+    command = command_line("friction_range.py")
     values = figure_values(results, args.policies, args.variants, mus, args.episodes)
     print(report(values, command))
     if not args.no_doc:

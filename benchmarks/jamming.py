@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import shlex
 import sys
 from pathlib import Path
 
@@ -218,8 +217,9 @@ def main() -> None:
     n = len(rows)
     yes = sum(r["agree"] != "no" for r in rows)
     print(f"agree on {yes}/{n} grid points")
-    shown = [a for a in argv if a not in ("--no-doc", "--report-only")]
-    command = shlex.join(["python", "benchmarks/jamming.py", *shown])
+    from figures import command_line
+
+    command = command_line("jamming.py", argv)
     values = figure_values(rows)
     print(report(values, command))
     if not args.no_doc:

@@ -24,7 +24,6 @@ import argparse
 import hashlib
 import json
 import math
-import shlex
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -475,8 +474,9 @@ def main() -> None:
                     print(f"{LABELS[p]:22s} {name:24s} {_cell_text(summarise(value))}  "
                           f"({value['wall_s']:.0f} s)", flush=True)
             submit()
-    shown = [a for a in sys.argv[1:] if a not in ("--report-only", "--no-doc", "--allow-stale")]
-    command = shlex.join(["python", "benchmarks/robustness.py", *shown])
+    from figures import command_line
+
+    command = command_line("robustness.py")
     values = figure_values(results, args.policies, names, args.episodes)
     if not args.section and not args.no_doc:
         plot(results, args.policies, ROOT / "docs" / "robustness.png")

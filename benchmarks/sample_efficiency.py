@@ -434,12 +434,12 @@ def main() -> None:
     expert = expert_on_starts(args)
     table = aggregate(runs)
     if args.figure:
+        from figures import command_line
         from figures import write as write_figure
 
         demonstrator = demonstrator_on_starts(args)
-        shown = [a for a in sys.argv[1:] if a not in ("--from-runs",)]
         path = write_figure(args.figure, figure_values(table, expert, demonstrator),
-                            " ".join(["python", "benchmarks/sample_efficiency.py", *shown]),
+                            command_line("sample_efficiency.py"),
                             [r["environment"] for r in runs if r.get("environment")])
         plot(table, path.with_suffix(".png"))
         print(f"wrote {path} and {path.with_suffix('.png')}", file=sys.stderr)
