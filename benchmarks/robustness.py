@@ -16,6 +16,11 @@ the environment it was measured in (:func:`peg_torchrl.provenance.environment`),
 only when its settings, the policy file and that environment (package versions, the code's
 digest, the CPU) are the same; the trained
 policies are ``peg-train`` runs in ``outputs/benchmarks/robustness/train/<policy>``.
+Where ``outputs/`` is gone (a fresh clone), the cells of the committed figure file stand in
+for their saved results when each is the same measurement (:func:`cell_key`: the robot
+model, the starts, the policy's network, the environment), so a table longer than one
+machine's day is finished by running the same command again: it retrains the policies
+(the same network on the same CPU and code) and measures only the cells still missing.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
+from typing import Optional
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "outputs" / "benchmarks" / "robustness"
@@ -160,6 +166,50 @@ def _digest(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+def weights_digest(policy_file: str) -> str:
+    """A digest of the network a policy file holds (its builder, arguments and weights; ``""``
+    for the scripted expert), not of the file: the file records the commit it was trained at,
+    the network does not, so the same training at another commit of the same code gives the
+    same digest."""
+    if not policy_file:
+        return ""
+    from peg_torchrl.artifacts import read_policy_file
+
+    data = read_policy_file(policy_file)
+    h = hashlib.sha256(json.dumps([data.get(k) for k in ("builder", "kwargs", "input_shapes", "n_actions")],
+                                  sort_keys=True, default=str).encode())
+    for name, tensor in sorted(data["state_dict"].items()):
+        h.update(f"{name} {tensor.dtype} {tuple(tensor.shape)}".encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def cell_key(robot, episodes: int, weights: str, env: dict) -> str:
+    """What makes two results of one (policy, condition) the same measurement: the cell's
+    robot model, the number of starts, the policy's network (:func:`weights_digest`) and the
+    environment's :data:`~peg_torchrl.provenance.FIGURE_KEYS` (versions, code digest, CPU)."""
+    from peg_torchrl.provenance import environment_id
+
+    blob = json.dumps([robot, episodes, weights, environment_id(env)], sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def from_figure(figure: Optional[dict], policy: str, condition: str, key: str) -> Optional[dict]:
+    """The cell of ``figure`` (a figure file this benchmark wrote) measured as ``key`` says, as
+    a result without its episodes (``figure_cell``: the summary; ``environment``: where it
+    was measured), or ``None``. Lets a table that takes longer than a machine keeps its
+    ``outputs/`` be finished from its committed figure file."""
+    if not figure:
+        return None
+    for cell in figure["values"]["cells"]:
+        if (cell["policy"], cell["condition"], cell.get("key")) == (policy, condition, key):
+            env = figure["environments"][cell["measured_in"]]
+            summary = {k: v for k, v in cell.items() if k not in ("key", "measured_in")}
+            return {"policy": policy, "condition": condition, "episodes": cell["episodes"],
+                    "environment": env, "key": key, "figure_cell": summary, "stale": []}
+    return None
+
+
 def evaluate(policy: str, condition: str, robot, episodes: int, batch: int, policy_file: str,
              traces: int, measured_in: dict) -> dict:
     """One (policy, condition): ``episodes`` held-out starts (``eval.seed`` of ``peg-train``);
@@ -238,6 +288,8 @@ FRICTION_BINS = ((0.04, 0.06), (0.06, 0.08), (0.08, 0.1))
 
 def success_time(out: dict) -> tuple[float, float]:
     """Success rate and the mean insertion time of the successful episodes (s)."""
+    if "figure_cell" in out:
+        return out["figure_cell"]["success"], out["figure_cell"]["time_successes_mean_s"]
     won = [r["duration_s"] for r in out["results"] if r["success"]]
     return out["summary"]["success_rate"], (sum(won) / len(won) if won else math.nan)
 
@@ -246,6 +298,8 @@ def summarise(out: dict) -> dict:
     """One (policy, condition) result as the figure file keeps it: success, its interval,
     the mean insertion time (failures at the limit) and of the successes, jams, and under a
     randomised cell the successes per bin of the episode's drawn friction."""
+    if "figure_cell" in out:
+        return dict(out["figure_cell"])
     s = out["summary"]
     cell = {"policy": out["policy"], "condition": out["condition"], "episodes": out["episodes"],
             "success": s["success_rate"], "success_ci95": list(s["success_ci95"]),
@@ -262,11 +316,34 @@ def summarise(out: dict) -> dict:
     return cell
 
 
+def cell_environments(results: dict, policies, names) -> list:
+    """The distinct environments of the results, in table order: the figure file's
+    ``environments``, which each cell's ``measured_in`` indexes."""
+    envs = []
+    for p in policies:
+        for n in names:
+            env = results.get((p, n), {}).get("environment")
+            if env is not None and env not in envs:
+                envs.append(env)
+    return envs
+
+
 def figure_values(results: dict, policies, names, episodes: int) -> dict:
     """The values of ``docs/figures/robustness[_SECTION].json`` (benchmarks/figures.py renders
-    docs/robustness.md's tables from them with :func:`report`)."""
-    return {"episodes": episodes, "policies": list(policies), "conditions": list(names),
-            "cells": [summarise(results[(p, n)]) for p in policies for n in names if (p, n) in results]}
+    docs/robustness.md's tables from them with :func:`report`): a cell per result, with its
+    ``key`` (:func:`cell_key`, when known) and ``measured_in`` (its index in
+    :func:`cell_environments`), so that a later run can reuse it (:func:`from_figure`)."""
+    envs, cells = cell_environments(results, policies, names), []
+    for p in policies:
+        for n in names:
+            if (p, n) in results:
+                out, cell = results[(p, n)], summarise(results[(p, n)])
+                if out.get("key"):
+                    cell["key"] = out["key"]
+                if out.get("environment") is not None:
+                    cell["measured_in"] = envs.index(out["environment"])
+                cells.append(cell)
+    return {"episodes": episodes, "policies": list(policies), "conditions": list(names), "cells": cells}
 
 
 def _cell_text(c: dict) -> str:
@@ -354,6 +431,13 @@ def plot(results: dict, policies, path: Path) -> None:
     plt.close(fig)
 
 
+def worst_stress(results: dict, policy: str) -> Optional[str]:
+    """The stress-level condition of the lowest success among ``policy``'s results."""
+    stressed = [(success_time(results[(policy, f"{f}: stress")])[0], f"{f}: stress")
+                for f in FACTORS if (policy, f"{f}: stress") in results]
+    return min(stressed)[1] if stressed else None
+
+
 def trace_plot(results: dict, policy: str, path: Path):
     """Start 0 of ``policy`` in the ideal cell beside the same start under the factor whose
     stress level costs it the most (depth, the wrist's Fz, the actions): what changes.
@@ -363,12 +447,9 @@ def trace_plot(results: dict, policy: str, path: Path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    base = results.get((policy, "ideal"))
-    stressed = [(results[(policy, f"{f}: stress")]["summary"]["success_rate"], f"{f}: stress")
-                for f in FACTORS if (policy, f"{f}: stress") in results]
-    if base is None or not stressed or "traces" not in base:
+    base, worst = results.get((policy, "ideal")), worst_stress(results, policy)
+    if base is None or worst is None or "traces" not in base:
         return None
-    worst = min(stressed)[1]
     other = results[(policy, worst)]
     if "traces" not in other:
         return None
@@ -423,10 +504,16 @@ def main() -> None:
     measured_in = environment()  # at the start: the code every result is measured with
     if measured_in["dirty"]:
         print("the source tree has uncommitted changes: every result records dirty=True", file=sys.stderr)
+    import figures
+
+    # the figure file this run replaces: its cells measured as this run would measure them
+    # (cell_key) are reused when outputs/ no longer holds them (a fresh clone of the tree)
+    previous = figures.load(figure_name(args.section))
     results = {}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         running = {}
         files = {p: "" for p in args.policies if is_expert(p)}
+        weights = {}
         for p in args.policies:
             if not is_expert(p) and not args.report_only:
                 running[pool.submit(train_policy, p)] = ("train", p, None)
@@ -434,10 +521,14 @@ def main() -> None:
         pending = []  # (priority, policy, condition) of the evaluations whose policy is ready
 
         def queue(p):
+            weights[p] = weights_digest(files[p])
             for name in names:
+                key = cell_key(table[name], args.episodes, weights[p], measured_in)
                 old = saved(p, name, table[name], args.episodes, files[p], measured_in, args.allow_stale)
                 if old is not None:
-                    results[(p, name)] = old
+                    results[(p, name)] = {**old, "key": key if not old["stale"] else None}
+                elif (kept := from_figure(previous, p, name, key)) is not None:
+                    results[(p, name)] = kept
                 else:
                     pending.append((priority(name), args.policies.index(p), p, name))
             pending.sort()
@@ -470,7 +561,8 @@ def main() -> None:
                     queue(p)
                 else:
                     write(value)
-                    results[(p, name)] = value
+                    results[(p, name)] = {**value, "key": cell_key(table[name], args.episodes, weights[p],
+                                                                    value["environment"])}
                     print(f"{LABELS[p]:22s} {name:24s} {_cell_text(summarise(value))}  "
                           f"({value['wall_s']:.0f} s)", flush=True)
             submit()
@@ -481,12 +573,14 @@ def main() -> None:
     if not args.section and not args.no_doc:
         plot(results, args.policies, ROOT / "docs" / "robustness.png")
         values["trace"] = trace_plot(results, "gail", ROOT / "docs" / "robustness_trace.png")
+        kept = previous and previous["values"].get("trace")
+        if values["trace"] is None and kept and kept == worst_stress(results, "gail") and all(
+                "figure_cell" in results.get(("gail", c), {}) for c in ("ideal", kept)):
+            values["trace"] = kept  # its plot, of the same two cells, stays as it is
     print(report(values, command))
     if not args.no_doc:
-        import figures
-
         name = figure_name(args.section)
-        path = figures.write(name, values, command, [r["environment"] for r in results.values()])
+        path = figures.write(name, values, command, cell_environments(results, args.policies, names))
         figures.render()
         plots = "" if args.section else " and docs/robustness.png"
         print(f"wrote {path}{plots}, rendered docs/robustness.md", file=sys.stderr)

@@ -122,3 +122,55 @@ def test_a_policy_trained_in_another_environment_is_trained_again(robustness, tm
     assert robustness.trained_elsewhere(here) == []
     assert any("0123456789abcdef" in change for change in robustness.trained_elsewhere(old))
     assert robustness.trained_elsewhere(bare) == ["no environment recorded"]
+
+
+def test_a_policy_network_has_one_digest_whatever_commit_its_file_records(robustness, tmp_path):
+    import torch
+
+    from peg_torchrl.artifacts.policy import FORMAT
+
+    def save(path, weight, commit):
+        torch.save({"format": FORMAT, "builder": "b", "kwargs": {"hidden": 8}, "input_shapes": {"x": [3]},
+                    "n_actions": 4, "environment": {**environment(), "commit": commit},
+                    "state_dict": {"w": torch.full((2, 3), weight)}}, path)
+        return str(path)
+
+    a, b, c = save(tmp_path / "a.pt", 0.5, "a" * 40), save(tmp_path / "b.pt", 0.5, "b" * 40), \
+        save(tmp_path / "c.pt", 0.25, "a" * 40)
+    assert robustness._digest(a) != robustness._digest(b)  # the files differ
+    assert robustness.weights_digest(a) == robustness.weights_digest(b) != robustness.weights_digest(c)
+    assert robustness.weights_digest("") == ""  # the scripted expert
+
+
+def test_a_cell_of_the_committed_figure_is_reused_only_as_the_same_measurement(robustness, figures, tree):
+    """A fresh clone has no outputs/: the figure file's cells stand in for their saved results
+    when robot, starts, network and environment are the same, and render the same tables."""
+    now = environment()
+    key = robustness.cell_key("yrc1000", 10, "w1", now)
+    mus = [0.05] * 4 + [0.07] * 3 + [0.09] * 3
+    results = {("gail", "yrc1000"): {**_result("gail", "yrc1000", 8, frictions=mus), "key": key},
+               ("gail", "ideal"): _result("gail", "ideal", 10)}  # no key: never reused
+    values = robustness.figure_values(results, ["gail"], ["ideal", "yrc1000"], 10)
+    command = "python benchmarks/robustness.py --episodes 10"
+    envs = robustness.cell_environments(results, ["gail"], ["ideal", "yrc1000"])
+    figures.write("robustness", values, command, envs, root=tree)
+    figure = figures.load("robustness", tree)
+
+    kept = robustness.from_figure(figure, "gail", "yrc1000", key)
+    assert kept["environment"] == now and kept["figure_cell"]["friction_bins"] == [[4, 4], [3, 3], [1, 3]]
+    assert robustness.success_time(kept) == robustness.success_time(results[("gail", "yrc1000")])
+    again = robustness.figure_values({("gail", "yrc1000"): kept}, ["gail"], ["yrc1000"], 10)
+    assert again["cells"] == [c for c in values["cells"] if c["condition"] == "yrc1000"]
+    assert "| GAIL (default) | 4/4 | 3/3 | 1/3 |" in robustness.report(again, command)
+
+    other_code = {**now, "code": "0123456789abcdef"}
+    other_cpu = {**now, "cpu": "another CPU"}
+    for robot, starts, weights, env in (("ideal", 10, "w1", now), ("yrc1000", 100, "w1", now),
+                                        ("yrc1000", 10, "w2", now), ("yrc1000", 10, "w1", other_code),
+                                        ("yrc1000", 10, "w1", other_cpu)):
+        changed = robustness.cell_key(robot, starts, weights, env)
+        assert robustness.from_figure(figure, "gail", "yrc1000", changed) is None
+    # the commit is not the code
+    assert robustness.cell_key("yrc1000", 10, "w1", {**now, "commit": "f" * 40}) == key
+    assert robustness.from_figure(figure, "bc", "yrc1000", key) is None
+    assert robustness.from_figure(None, "gail", "yrc1000", key) is None
