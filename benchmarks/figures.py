@@ -31,10 +31,23 @@ sys.path.append(str(Path(__file__).resolve().parent))  # the benchmarks whose ta
 
 
 # --- writing ------------------------------------------------------------------------------------
+def plain_json(value):
+    """``value`` with every non-finite float (a mean over no episodes) as ``None``: the figure
+    files are strict JSON (``null``, never ``NaN``), which any reader parses."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: plain_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain_json(v) for v in value]
+    return value
+
+
 def write(name: str, values: dict, command: str, environments: list, root: Path = ROOT,
           **extra) -> Path:
     """Write ``docs/figures/<name>.json``: ``values`` (plain JSON), the ``command`` that
-    measured them and the distinct ``environments`` (:func:`peg_torchrl.provenance.environment`)."""
+    measured them and the distinct ``environments`` (:func:`peg_torchrl.provenance.environment`);
+    a non-finite value is written as ``null`` (:func:`plain_json`)."""
     unique = []
     for env in environments:
         if env not in unique:
@@ -45,7 +58,7 @@ def write(name: str, values: dict, command: str, environments: list, root: Path 
                "written_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M"),
                "environments": unique, **extra, "values": values}
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(payload, indent=1, sort_keys=False) + "\n")
+    tmp.write_text(json.dumps(plain_json(payload), indent=1, sort_keys=False, allow_nan=False) + "\n")
     tmp.replace(path)
     return path
 

@@ -346,6 +346,15 @@ def figure_values(results: dict, policies, names, episodes: int) -> dict:
     return {"episodes": episodes, "policies": list(policies), "conditions": list(names), "cells": cells}
 
 
+def _finite(seconds: Optional[float]) -> bool:
+    """A mean time that exists: ``None`` (figure file) or NaN (a cell without successes) does not."""
+    return seconds is not None and math.isfinite(seconds)
+
+
+def _seconds(seconds: Optional[float]) -> str:
+    return f"{seconds:.2f} s" if _finite(seconds) else "no successes"
+
+
 def _cell_text(c: dict) -> str:
     lo, hi = c["success_ci95"]
     return (f"{c['success'] * 100:.0f} % [{lo * 100:.0f}, {hi * 100:.0f}], "
@@ -371,8 +380,9 @@ def report(values: dict, command: str) -> str:
         if (p, "ideal") in cells and (p, "yrc1000") in cells:
             a, b = cells[(p, "ideal")], cells[(p, "yrc1000")]
             t0, t1 = a["time_successes_mean_s"], b["time_successes_mean_s"]
-            lines.append(f"| {LABELS[p]} | {a['success'] * 100:.0f} %, {t0:.2f} s | "
-                         f"{b['success'] * 100:.0f} %, {t1:.2f} s | {t1 / t0:.2f}× |")
+            ratio = f"{t1 / t0:.2f}×" if _finite(t0) and _finite(t1) else "–"
+            lines.append(f"| {LABELS[p]} | {a['success'] * 100:.0f} %, {_seconds(t0)} | "
+                         f"{b['success'] * 100:.0f} %, {_seconds(t1)} | {ratio} |")
     lines += ["", "What breaks first (the factor whose stress level costs the most success):", ""]
     for p in policies:
         if (p, "ideal") not in cells:

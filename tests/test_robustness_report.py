@@ -174,3 +174,19 @@ def test_a_cell_of_the_committed_figure_is_reused_only_as_the_same_measurement(r
     assert robustness.cell_key("yrc1000", 10, "w1", {**now, "commit": "f" * 40}) == key
     assert robustness.from_figure(figure, "bc", "yrc1000", key) is None
     assert robustness.from_figure(None, "gail", "yrc1000", key) is None
+
+
+def test_a_cell_without_successes_is_strict_json_and_renders(robustness, figures, tree):
+    import json
+    names = ["ideal", "yrc1000"]
+    results = {("expert", "ideal"): _result("expert", "ideal", 10, time=10.0),
+               ("expert", "yrc1000"): _result("expert", "yrc1000", 0, jams=10)}
+    values = robustness.figure_values(results, ["expert"], names, 10)
+    path = figures.write("robustness", values, "python benchmarks/robustness.py --episodes 10",
+                         [environment()], root=tree)
+    text = path.read_text()
+    assert "NaN" not in text
+    cell = json.loads(text)["values"]["cells"][1]  # strict JSON: null, not NaN
+    assert cell["condition"] == "yrc1000" and cell["time_successes_mean_s"] is None
+    table = robustness.report(json.loads(text)["values"], "python benchmarks/robustness.py --episodes 10")
+    assert "| scripted expert | 100 %, 10.00 s | 0 %, no successes | – |" in table
