@@ -100,5 +100,7 @@ def test_the_timestep_row_compares_each_cell_with_its_half_timestep(figures):
 
 def test_the_command_a_figure_names_leaves_out_the_reporting_flags(figures):
     argv = ["--episodes", "100", "--report-only", "--jobs", "2", "--no-doc", "--allow-stale", "--from-runs"]
-    assert figures.command_line("robustness.py", argv) == "python benchmarks/robustness.py --episodes 100 --jobs 2"
-    assert figures.command_line("x.py", ["--note", "two words"], drop=()) == "python benchmarks/x.py --note 'two words'"
+    assert figures.command_line("robustness.py", argv) == \
+        "python benchmarks/robustness.py --episodes 100 --jobs 2"
+    assert figures.command_line("x.py", ["--note", "two words"], drop=()) == \
+        "python benchmarks/x.py --note 'two words'"
