@@ -288,8 +288,9 @@ FRICTION_BINS = ((0.04, 0.06), (0.06, 0.08), (0.08, 0.1))
 
 def success_time(out: dict) -> tuple[float, float]:
     """Success rate and the mean insertion time of the successful episodes (s)."""
-    if "figure_cell" in out:
-        return out["figure_cell"]["success"], out["figure_cell"]["time_successes_mean_s"]
+    if "figure_cell" in out:  # a figure file writes a mean over no successes as null
+        mean = out["figure_cell"]["time_successes_mean_s"]
+        return out["figure_cell"]["success"], (math.nan if mean is None else mean)
     won = [r["duration_s"] for r in out["results"] if r["success"]]
     return out["summary"]["success_rate"], (sum(won) / len(won) if won else math.nan)
 

@@ -340,14 +340,9 @@ def demonstrator_on_starts(args) -> dict:
     runs = [run_expert(cfg, cfg.eval.episodes, epsilon=epsilon, seed=seed)[0] for seed in args.seeds]
     success = [s.success_rate for s in runs]
     times = [s.insertion_time_mean_s for s in runs]
-    return {"epsilon": epsilon, "n": len(runs), "success": _finite(mean_ci(success)),
-            "success_range": [min(success), max(success)], "time": _finite(mean_ci(times)),
+    return {"epsilon": epsilon, "n": len(runs), "success": list(mean_ci(success)),
+            "success_range": [min(success), max(success)], "time": list(mean_ci(times)),
             "time_range": [min(times), max(times)]}
-
-
-def _finite(pair) -> list:
-    """``[mean, half]`` with a NaN half-width (one seed) as ``None`` (JSON has no NaN)."""
-    return [None if isinstance(v, float) and math.isnan(v) else v for v in pair]
 
 
 def figure_values(table: dict, expert: dict, demonstrator: Optional[dict]) -> dict:
@@ -355,9 +350,9 @@ def figure_values(table: dict, expert: dict, demonstrator: Optional[dict]) -> di
     95 % half-width and range over seeds of success and insertion time."""
     algos = {}
     for algo, data in table.items():
-        algos[algo] = [{"step": r["step"], "n": r["n"], "success": _finite(r["success"]),
+        algos[algo] = [{"step": r["step"], "n": r["n"], "success": list(r["success"]),
                         "success_range": [min(a for a, _ in r["per_seed"]), max(a for a, _ in r["per_seed"])],
-                        "time": _finite(r["time"]),
+                        "time": list(r["time"]),
                         "time_range": [min(t for _, t in r["per_seed"]), max(t for _, t in r["per_seed"])],
                         "per_seed": [list(p) for p in r["per_seed"]], "seeds": r["seeds"]}
                        for r in data["rows"]]

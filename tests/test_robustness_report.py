@@ -178,6 +178,8 @@ def test_a_cell_of_the_committed_figure_is_reused_only_as_the_same_measurement(r
 
 def test_a_cell_without_successes_is_strict_json_and_renders(robustness, figures, tree):
     import json
+    import math
+
     names = ["ideal", "yrc1000"]
     results = {("expert", "ideal"): _result("expert", "ideal", 10, time=10.0),
                ("expert", "yrc1000"): _result("expert", "yrc1000", 0, jams=10)}
@@ -188,5 +190,7 @@ def test_a_cell_without_successes_is_strict_json_and_renders(robustness, figures
     assert "NaN" not in text
     cell = json.loads(text)["values"]["cells"][1]  # strict JSON: null, not NaN
     assert cell["condition"] == "yrc1000" and cell["time_successes_mean_s"] is None
+    success, mean = robustness.success_time({"figure_cell": cell})  # a reused cell: as measured
+    assert success == 0.0 and math.isnan(mean)
     table = robustness.report(json.loads(text)["values"], "python benchmarks/robustness.py --episodes 10")
     assert "| scripted expert | 100 %, 10.00 s | 0 %, no successes | – |" in table
