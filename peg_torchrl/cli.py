@@ -218,14 +218,17 @@ def _hydra_command(prog: str, config_name: str, check: Callable, app: Callable,
 
 
 def user_errors(*more: type) -> tuple:
-    """The errors of the user's input a command reports in one line (and ``more``)."""
+    """The errors of the user's input a command reports in one line (and ``more``): with
+    them a robot that does not answer when ``env=hardware`` opens the link (its message
+    names the address and what to start there)."""
     from peg_torchrl.artifacts.checkpoint import CheckpointError
     from peg_torchrl.artifacts.loading import PolicyLoadError
     from peg_torchrl.conf_snapshot import StaleSnapshotError
     from peg_torchrl.data.store import DemoDataError
+    from peg_torchrl.robot.link import ControllerUnreachable
 
     return (config_checks.ConfigError, CheckpointError, PolicyLoadError, DemoDataError, StaleSnapshotError,
-            CommandError, *more)
+            CommandError, ControllerUnreachable, *more)
 
 
 def _holds_only_hydra_files(run_dir: Path) -> bool:

@@ -3,6 +3,7 @@ env=hardware against it: peg-eval (a process), peg-collect teleop and peg-train 
 
 import json
 import os
+import re
 import select
 import signal
 import subprocess
@@ -148,3 +149,40 @@ def test_peg_train_gail_smoke_on_the_emulator(tmp_path):
         assert emu.counts["reset"] >= 2 and emu.counts["run"] >= 2
     assert (tmp_path / "run" / "policy.pt").is_file()
     assert result["eval"]["n_episodes"] == 1
+
+
+def _silent_port() -> int:
+    """A loopback UDP port with nothing bound to it (bound once, then released)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.parametrize("prog", ["peg-eval", "peg-collect", "peg-train"])
+def test_a_robot_that_does_not_answer_is_one_line_and_status_2(tmp_path, prog):
+    """Each command that opens the link, against a port where nothing listens: the
+    ControllerUnreachable message alone on stderr, exit status 2, no traceback."""
+    port = _silent_port()
+    link = [f"env.port={port}", "env.link.connect_timeout_s=0.2"]
+    if prog == "peg-eval":
+        args = [*ENV_ARGS, *link, "policy=scripted", "n_episodes=1"]
+    elif prog == "peg-collect":
+        demos = tmp_path / "scripted"
+        task = {"geometry": {"hole_depth_mm": 3.0}, "episode": {"time_limit_s": 2.5}}
+        record_scripted(demos, 1, seed=0, clearance_um=50.0, task=task, progress=False)
+        args = [*ENV_ARGS, *link, "demos=teleop", "device=replay", f"device.path={demos}",
+                "demos.viewer=false", "demos.realtime=false", "n_episodes=1",
+                f"demos.path={tmp_path / 'teleop'}"]
+    else:
+        args = ["experiment=smoke", "env=hardware", *link, "algo.episodes=1", "eval.episodes=1",
+                f"demos.path={tmp_path / 'demos'}", "n_demos=2", "progress=false", "plots=false"]
+    run = subprocess.run([str(BIN / prog), *args, f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True,
+                         text=True, timeout=240, cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "egl"})
+    assert run.returncode == 2, run.stdout[-2000:] + run.stderr[-3000:]
+    assert "Traceback" not in run.stdout + run.stderr
+    line = (rf"{prog}: the controller 127\.0\.0\.1:{port} did not answer within 0\.2 s \(START_LINK sent "
+            rf"\d+ times from 127\.0\.0\.1:\d+\): is the controller program \(or peg-robot-emulator "
+            rf"port={port}\) running, and are env\.host/env\.port right\?\n")
+    assert re.fullmatch(line, run.stderr), run.stderr
