@@ -88,27 +88,16 @@ def load(name: str, root: Path = ROOT) -> Optional[dict]:
 
 
 # --- provenance of a figure -----------------------------------------------------------------------
-def lock_versions(root: Path = ROOT) -> dict:
-    pins = {}
-    lock = root / "requirements" / "figures.txt"
-    if lock.exists():
-        for line in lock.read_text().splitlines():
-            if "==" in line and not line.startswith("#"):
-                name, version = line.strip().split("==")
-                pins[name.lower().replace("_", "-")] = version
-    return pins
-
-
 def provenance_note(fig: dict, root: Path = ROOT) -> str:
     """What a reader must know about where ``fig`` was measured: ``""`` when it is this
     tree's code in the lock's environment, else the differences, in words."""
-    from peg_torchrl.provenance import PACKAGES, code_digest
+    from peg_torchrl.provenance import PACKAGES, changed_code, lock_versions
 
-    notes, code, pins = [], code_digest(root), lock_versions(root)
+    notes, pins = [], lock_versions(root)
     for env in fig["environments"]:
-        if env.get("code") != code:
-            notes.append(f"measured with earlier code (commit {str(env.get('commit'))[:10]}, code "
-                         f"{env.get('code')}; this tree: {code})")
+        changed = changed_code(env, root)
+        if changed:
+            notes.append(f"measured with earlier code (commit {str(env.get('commit'))[:10]}, {changed})")
         if env.get("dirty"):
             notes.append("measured in a tree with uncommitted changes")
         other = [f"{p} {env.get(p)}" for p in PACKAGES

@@ -55,11 +55,14 @@ def test_a_typed_number_fails_the_check_until_rendered_again(figures, tree):
 
 
 def test_a_figure_of_other_code_or_versions_says_so_next_to_the_number(figures, tree):
-    old = {**environment(), "code": "0123456789abcdef", "commit": "feedc0ffee" + "0" * 30, "numpy": "1.0.0"}
+    now = environment()
+    old = {**now, "code": "0123456789abcdef", "commit": "feedc0ffee" + "0" * 30, "numpy": "1.0.0",
+           "code_files": ["000000000000", *now["code_files"][1:]]}  # one file it ran has changed since
     figures.write("headline", _headline(), "python benchmarks/sample_efficiency.py", [old], root=tree)
     figures.render(tree)
     readme = (tree / "README.md").read_text()
-    assert "measured with earlier code (commit feedc0ffee, code 0123456789abcdef" in readme
+    assert (f"measured with earlier code (commit feedc0ffee, 1 of the {len(now['code_files'])} files it ran "
+            "have changed since)") in readme
     assert "measured with numpy 1.0.0 (not the lock's)" in readme
     results = (tree / "docs" / "results.md").read_text()
     assert "**Note: measured with earlier code" in results

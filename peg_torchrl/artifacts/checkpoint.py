@@ -20,7 +20,7 @@ from typing import Optional
 import torch
 
 import peg_torchrl
-from peg_torchrl.provenance import environment
+from peg_torchrl.provenance import changed_code, environment
 
 FORMAT = "peg-torchrl-checkpoint"
 FORMAT_VERSION = 2  # 2: tensors and plain data only (loads with weights_only=True)
@@ -187,10 +187,10 @@ def load_checkpoint(path, force: bool = False) -> dict:
         warnings.warn(f"{path}: resuming across a version change ({what}; checkpoint -> installed), "
                       "as resume_force=true asks: the run's figures mix two environments", stacklevel=2)
     recorded = payload.get("environment")
-    if recorded and recorded.get("code") != environment()["code"]:
-        warnings.warn(f"{path}: was written by other code (commit {str(recorded.get('commit'))[:12]}, code "
-                      f"{recorded.get('code')}; installed: code {environment()['code']}): the resumed run "
-                      "continues with this code", stacklevel=2)
+    changed = changed_code(recorded) if recorded else None
+    if changed:
+        warnings.warn(f"{path}: was written by other code (commit {str(recorded.get('commit'))[:12]}: "
+                      f"{changed}): the resumed run continues with this code", stacklevel=2)
     payload["path"] = str(path)
     return payload
 
