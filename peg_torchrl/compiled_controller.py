@@ -3,8 +3,9 @@ behind a UDP socket, the task's MuJoCo model as its robot through libmujoco), bu
 first use and run in place of the Python emulator.
 
 - :func:`build` compiles ``controller/linux/sim_controller.c`` with the core against the
-  ``mujoco`` wheel's ``libmujoco`` and headers (``make sim``), once per source version, in
-  a cache directory (``$PEG_TORCHRL_CACHE`` or ``~/.cache/peg-torchrl``).
+  ``mujoco`` wheel's ``libmujoco`` and headers (``make sim``), once per :func:`build_key`
+  (the sources, the library linked and the compiler), in a cache directory
+  (``$PEG_TORCHRL_CACHE`` or ``~/.cache/peg-torchrl``).
 - :func:`write_model` writes the task's compiled model as a MuJoCo binary (``.mjb``): the
   compiled controller steps exactly the model the Python emulator steps.
 - :func:`command` turns an :class:`~peg_torchrl.emulator.EmulatorConfig` and a task into
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -52,33 +54,81 @@ def _mujoco_dir() -> Path:
     return Path(mujoco.__file__).resolve().parent
 
 
+def mujoco_library(mujoco_dir: Path) -> Path:
+    """The ``libmujoco.so.*`` in ``mujoco_dir`` the controller links: the only one, or, of
+    several, the one named for the installed ``mujoco`` version."""
+    found = sorted(mujoco_dir.glob("libmujoco.so.*"))
+    if len(found) == 1:
+        return found[0]
+    if found:
+        import mujoco
+
+        named = mujoco_dir / f"libmujoco.so.{mujoco.__version__}"
+        if named in found:
+            return named
+    raise ControllerBuildError(
+        f"{mujoco_dir} holds {[p.name for p in found]!r}: expected one libmujoco.so.* (or one named for "
+        "the installed mujoco version) to link the C controller against (pip install --force-reinstall "
+        "mujoco)")
+
+
+def compiler() -> list[str]:
+    """The C compiler command: ``$CC`` (split as a shell would) or ``cc``."""
+    return shlex.split(os.environ.get("CC") or "") or ["cc"]
+
+
+def build_key(sources: list[Path], library: Path, cc: list[str]) -> str:
+    """The cache key (16 hex digits) of a build: the C sources (names and contents), the
+    linked ``library`` (its path, its file name and a digest of its contents: a MuJoCo
+    upgrade or downgrade in the same directory changes it) and the compiler ``cc`` (its
+    command, the file it resolves to, that file's digest and its ``--version`` output)."""
+    digest = hashlib.sha256()
+
+    def add(label: str, data: bytes) -> None:
+        digest.update(label.encode() + b"\0" + len(data).to_bytes(8, "little") + data)
+
+    for path in sources:
+        add(f"source {path.name}", path.read_bytes())
+    add("library dir", str(library.parent).encode())  # the binary's rpath
+    add("library name", library.name.encode())
+    add("library", library.read_bytes())
+    add("cc", "\0".join(cc).encode())
+    resolved = shutil.which(cc[0])
+    if resolved is None:
+        raise ControllerBuildError(f"the C compiler {cc[0]!r} ($CC, default cc) is not on PATH: backend=c "
+                                   "needs one to build the C controller (apt install gcc make, or set CC)")
+    resolved = os.path.realpath(resolved)
+    add("cc path", resolved.encode())
+    add("cc file", Path(resolved).read_bytes())
+    version = subprocess.run([*cc, "--version"], capture_output=True, timeout=60)
+    add("cc version", version.stdout + version.stderr + bytes([version.returncode & 0xFF]))
+    return digest.hexdigest()[:16]
+
+
 def cache_dir() -> Path:
     return Path(os.environ.get("PEG_TORCHRL_CACHE") or Path.home() / ".cache" / "peg-torchrl")
 
 
 def build(backend: str = "c") -> Path:
-    """The compiled controller of ``backend`` (:data:`BINARIES`), built now if this version of
-    its sources was not yet."""
+    """The compiled controller of ``backend`` (:data:`BINARIES`), built now if no build of
+    the same :func:`build_key` (sources, linked libmujoco, compiler) is in the cache."""
     binary_name = BINARIES[backend]
     sources = _sources()
     mujoco_dir = _mujoco_dir()
-    digest = hashlib.sha256(str(mujoco_dir).encode())
-    for path in sources:
-        digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    out = cache_dir() / "controller" / digest.hexdigest()[:16]
+    library = mujoco_library(mujoco_dir)
+    cc = compiler()
+    if shutil.which("make") is None:
+        raise ControllerBuildError("backend=c needs `make` to build the C controller (apt install gcc make)")
+    out = cache_dir() / "controller" / build_key(sources, library, cc)
     binary = out / binary_name
     if binary.is_file():
         return binary
-    for tool in ("make", "cc"):
-        if shutil.which(tool) is None:
-            raise ControllerBuildError(f"backend=c needs `{tool}` to build the C controller "
-                                       "(apt install gcc make)")
     out.parent.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="build-", dir=out.parent))
     try:
-        result = subprocess.run(["make", "-C", str(CONTROLLER_DIR), f"BUILD={work}",
-                                 f"MUJOCO_DIR={mujoco_dir}", "sim", "motoplus-sim"], capture_output=True,
-                                text=True)
+        result = subprocess.run(["make", "-C", str(CONTROLLER_DIR), f"BUILD={work}", f"CC={shlex.join(cc)}",
+                                 f"MUJOCO_DIR={mujoco_dir}", f"MUJOCO_LIB={library}", "sim", "motoplus-sim"],
+                                capture_output=True, text=True)
         if result.returncode != 0:
             raise ControllerBuildError(f"building the C controller failed:\n{result.stdout[-2000:]}"
                                        f"{result.stderr[-4000:]}")

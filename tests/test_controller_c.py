@@ -288,3 +288,105 @@ def test_backend_motoplus_refuses_settings_it_fixes_at_compile_time():
                          env={**os.environ, "MUJOCO_GL": "egl"})
     assert run.returncode == 1
     assert "watchdog_periods=100 is invalid with backend=motoplus" in run.stderr
+
+
+# --- the build cache: keyed on the sources, the linked libmujoco and the compiler ----------------
+
+FAKE_CC = """#!/bin/sh
+# A C compiler for the cache test: the "binary" it writes prints the library it was given.
+if [ "$1" = --version ]; then echo "fake-cc {version}"; exit 0; fi
+out=; lib=
+while [ $# -gt 0 ]; do
+  case "$1" in
+    -o) out=$2; shift ;;
+    */libmujoco.so.*) lib=$1 ;;
+  esac
+  shift
+done
+echo "$0 $out" >> {log}
+printf '#!/bin/sh\\necho linked %s %s\\n' "$(basename "$lib")" "$(cksum < "$lib")" > "$out"
+chmod +x "$out"
+"""
+
+
+def fake_compiler(path: Path, log: Path, version: str = "1.0") -> Path:
+    path.write_text(FAKE_CC.format(version=version, log=log))
+    path.chmod(0o755)
+    return path
+
+
+@pytest.mark.skipif(shutil.which("make") is None, reason="no make (.ci/run installs gcc and make)")
+def test_a_build_is_reused_only_with_the_same_libmujoco_and_compiler(tmp_path, monkeypatch):
+    """The cache key follows the linked library's name and contents and the compiler: the
+    same venv moved from MuJoCo 4.2.0 to 4.0.1 (the old library gone, the new one beside it)
+    gets a new build linked against the new file, not the old binary."""
+    from peg_torchrl import compiled_controller as cc
+
+    mujoco_dir = tmp_path / "mujoco"
+    mujoco_dir.mkdir()
+    (mujoco_dir / "libmujoco.so.4.2.0").write_bytes(b"mujoco 4.2.0")
+    log = tmp_path / "compiles.log"
+    log.touch()
+    monkeypatch.setattr(cc, "_mujoco_dir", lambda: mujoco_dir)
+    monkeypatch.setenv("PEG_TORCHRL_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", str(fake_compiler(tmp_path / "cc-a", log)))
+
+    def built():
+        binary = cc.build("c")
+        ran = subprocess.run([str(binary)], capture_output=True, text=True, timeout=10, check=True)
+        return binary, ran.stdout.split()[1], len(log.read_text().splitlines())
+
+    first, linked, compiles = built()
+    assert linked == "libmujoco.so.4.2.0" and compiles == 2  # make sim motoplus-sim
+    assert built() == (first, linked, 2)  # reused: nothing compiled
+
+    (mujoco_dir / "libmujoco.so.4.2.0").unlink()  # pip install mujoco==4.0.1 in the same venv
+    (mujoco_dir / "libmujoco.so.4.0.1").write_bytes(b"mujoco 4.0.1")
+    second, linked, compiles = built()
+    assert second != first and linked == "libmujoco.so.4.0.1" and compiles == 4
+
+    (mujoco_dir / "libmujoco.so.4.0.1").write_bytes(b"mujoco 4.0.1, rebuilt")  # same name, new contents
+    third, _, compiles = built()
+    assert third not in (first, second) and compiles == 6
+
+    monkeypatch.setenv("CC", str(fake_compiler(tmp_path / "cc-b", log)))  # another compiler
+    fourth, _, compiles = built()
+    assert fourth not in (first, second, third) and compiles == 8
+    fake_compiler(tmp_path / "cc-b", log, version="2.0")  # the same path, upgraded
+    fifth, _, compiles = built()
+    assert fifth not in (first, second, third, fourth) and compiles == 10
+    assert {p.name for p in (tmp_path / "cache" / "controller").iterdir()} == {
+        p.parent.name for p in (first, second, third, fourth, fifth)}
+
+
+def test_the_library_to_link_and_the_compiler_must_be_found(tmp_path, monkeypatch):
+    import mujoco
+
+    from peg_torchrl import compiled_controller as cc
+
+    with pytest.raises(cc.ControllerBuildError, match=r"holds \[\]: expected one libmujoco.so.\*"):
+        cc.mujoco_library(tmp_path)
+    for name in ("libmujoco.so.3.9.0", f"libmujoco.so.{mujoco.__version__}"):
+        (tmp_path / name).write_bytes(b"")
+    assert cc.mujoco_library(tmp_path).name == f"libmujoco.so.{mujoco.__version__}"  # the installed one
+    (tmp_path / f"libmujoco.so.{mujoco.__version__}").unlink()
+    (tmp_path / "libmujoco.so.3.8.0").write_bytes(b"")
+    both = r"holds \['libmujoco.so.3.8.0', 'libmujoco.so.3.9.0'\]: expected one"
+    with pytest.raises(cc.ControllerBuildError, match=both):
+        cc.mujoco_library(tmp_path)
+    monkeypatch.setenv("CC", "no-such-cc -O2")
+    assert cc.compiler() == ["no-such-cc", "-O2"]
+    with pytest.raises(cc.ControllerBuildError, match="the C compiler 'no-such-cc' .* is not on PATH"):
+        cc.build_key([], tmp_path / "libmujoco.so.3.8.0", cc.compiler())
+
+
+@needs_toolchain
+def test_the_compiled_controller_links_the_library_its_cache_key_names():
+    from peg_torchrl import compiled_controller as cc
+
+    library = cc.mujoco_library(cc._mujoco_dir())
+    dynamic = subprocess.run(["readelf", "-d", str(cc.build("c"))], capture_output=True, text=True,
+                             timeout=30, check=True).stdout
+    needed = [line.split("[")[1].rstrip("]") for line in dynamic.splitlines() if "(NEEDED)" in line]
+    assert [n for n in needed if n.startswith("libmujoco")] == [library.name]
+    assert f"[{library.parent}]" in dynamic  # the rpath: its directory
