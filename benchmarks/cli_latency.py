@@ -65,7 +65,7 @@ def main(argv=None) -> int:
         print(f"  stderr: {r['stderr']}")
         commands.append({"command": command, "wall_s": r["walls"], "wall_s_median": median, "wall_s_min": lo,
                          "wall_s_max": hi, "exit_codes": r["codes"], "stderr_first_line": r["stderr"]})
-    measured_in = environment()
+    measured_in = environment(entries=[__file__, "peg_torchrl.cli"])  # it times the command lines
     print(f"measured in: {describe(measured_in)}")
     if not ok:
         print(f"a command did not exit {EXPECTED_EXIT}: no figure written", file=sys.stderr)

@@ -274,7 +274,7 @@ def main(argv=None) -> int:
     for name, rate, lo, hi in rows:
         print(f"{name:48s} {rate:9.0f} {f'[{lo:.0f}-{hi:.0f}]':>13s} {rate * 0.01:12.1f} {rate / dm:14.2f}")
     print(f"load average before the loops: {' / '.join(f'{x:.2f}' for x in load_average)} (1 / 5 / 15 min)")
-    measured_in = environment()
+    measured_in = environment(entries=[__file__])
     print(f"measured in: {describe(measured_in)}")
     if args.figure:
         values = {"steps": args.steps, "batches": args.batch, "repeats": args.repeats, "seed": args.seed,

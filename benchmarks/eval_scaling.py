@@ -188,7 +188,7 @@ def main(argv=None) -> int:
     print(f"measured {time.strftime('%Y-%m-%d %H:%M', time.gmtime())} UTC, {available_cores()} cores, "
           f"load {load_after:.2f}, commit {commit}, mujoco {mujoco.__version__}")
     print(f"load average before the runs: {' / '.join(f'{x:.2f}' for x in load_average)} (1 / 5 / 15 min)")
-    measured_in = environment()
+    measured_in = environment(entries=[__file__])
     print(f"measured in: {describe(measured_in)}")
     if args.figure:
         values = {"episodes": args.episodes, "seed": args.seed, "repeats": args.repeats,

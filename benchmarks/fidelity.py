@@ -48,7 +48,7 @@ from peg_torchrl.evaluation import wilson_interval
 from peg_torchrl.provenance import describe, environment, environment_id
 
 #: The environment this process simulates in, and its id in every row.
-MEASURED_IN = environment()
+MEASURED_IN = environment(entries=[__file__])  # numpy and MuJoCo only: no torch threads
 ENV_ID = environment_id(MEASURED_IN)
 
 CLEARANCES_UM = (6.0, 10.0, 25.0, 50.0)

@@ -21,7 +21,6 @@ only move the jam threshold; the wiggle can free a jam.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -52,8 +51,17 @@ POLICIES = ("expert", "gail")
 WORKS = 0.95
 
 
-def evaluate(policy: str, variant: str, mu: float, episodes: int, batch: int, policy_file: str,
-             measured_in: dict) -> dict:
+def settings_of(policy: str, variant: str, mu: float, episodes: int, batch: int, policy_file: str) -> dict:
+    """Everything besides the environment one (policy, variant, μ) result is measured with:
+    the wrist variant's task settings, the friction, the starts (number, seed), the simulations
+    stepped together, and the policy (the scripted expert's seed, or the network it runs)."""
+    actor = ({"scripted_expert_seed": robustness.EXPERT_SEED} if policy == "expert"
+             else {"network": robustness.weights_digest(policy_file)})
+    return {"variant": VARIANTS[variant], "friction": mu, "episodes": episodes,
+            "eval_seed": robustness.eval_seed(), "batch": min(batch, episodes), "policy": actor}
+
+
+def evaluate(policy: str, variant: str, settings: dict, policy_file: str, measured_in: dict) -> dict:
     import torch
 
     from peg_torchrl.artifacts import load_eval_policy
@@ -61,14 +69,15 @@ def evaluate(policy: str, variant: str, mu: float, episodes: int, batch: int, po
     from peg_torchrl.evaluation.metrics import evaluate_policy
 
     torch.set_num_threads(1)
-    seed = int(robustness.compose([]).eval.seed)
-    env = make_env(seed, num_envs=min(batch, episodes), workers=1, friction=mu, **VARIANTS[variant])
-    actor = ScriptedExpert(seed=0).as_module() if policy == "expert" else load_eval_policy(policy_file).actor
+    mu, episodes, seed = settings["friction"], settings["episodes"], settings["eval_seed"]
+    env = make_env(seed, num_envs=settings["batch"], workers=1, friction=mu, **settings["variant"])
+    actor = (ScriptedExpert(seed=settings["policy"]["scripted_expert_seed"]).as_module() if policy == "expert"
+             else load_eval_policy(policy_file).actor)
     t0 = time.time()
     summary, results = evaluate_policy(env, actor, episodes, seed)
     env.close()
-    return {"policy": policy, "variant": variant, "overrides": VARIANTS[variant], "friction": mu,
-            "episodes": episodes, "seed": seed,
+    return {"policy": policy, "variant": variant, "settings": settings, "overrides": settings["variant"],
+            "friction": mu, "episodes": episodes, "seed": seed,
             "policy_file": policy_file and str(Path(policy_file).relative_to(ROOT)),
             "policy_sha256": policy_file and robustness._digest(policy_file), "summary": summary.to_dict(),
             "outcomes": [r.outcome for r in results], "wall_s": time.time() - t0, "environment": measured_in}
@@ -78,22 +87,12 @@ def result_path(policy: str, variant: str, mu: float) -> Path:
     return OUT / f"{policy}__{variant.replace(' + ', '_').replace(' ', '_')}__mu{mu:g}.json"
 
 
-def saved(policy: str, variant: str, mu: float, episodes: int, policy_file: str, now: dict,
-          allow_stale: bool = False):
-    """The saved result when its settings, policy file and environment are ``now``'s (with
-    ``allow_stale``, of another environment too: ``stale`` names what changed)."""
-    path = result_path(policy, variant, mu)
-    if not path.exists():
-        return None
-    out = json.loads(path.read_text())
-    from peg_torchrl.provenance import differences
-
-    changed = differences(out["environment"], now)  # versions, code digest, CPU
-    out["stale"] = changed
-    same_env = not changed or allow_stale
-    same = (out["overrides"], out["episodes"], out["policy_sha256"]) == (
-        VARIANTS[variant], episodes, policy_file and robustness._digest(policy_file))
-    return out if same and same_env else None
+def saved(policy: str, variant: str, settings: dict, now: dict, allow_stale: bool = False):
+    """The saved result when it was measured with ``settings`` (:func:`settings_of`) in ``now``
+    (with ``allow_stale``, another environment too: ``stale`` names what changed); else
+    ``None``, saying which key differs (:func:`robustness.reusable`)."""
+    path = result_path(policy, variant, settings["friction"])
+    return robustness.reusable(path, settings, now, allow_stale) if path.exists() else None
 
 
 def write(out: dict) -> None:
@@ -171,12 +170,15 @@ def main() -> None:
     if args.episodes < 1:
         raise SystemExit(f"--episodes {args.episodes} is invalid: expected >= 1")
     mus = sorted(args.mu)
+    import torch
+
     from peg_torchrl.provenance import environment
 
-    measured_in = environment()
+    torch.set_num_threads(1)  # what every training and evaluation runs with
+    measured_in = environment(entries=[__file__])
     if measured_in["dirty"]:
         print("the source tree has uncommitted changes: every result records dirty=True", file=sys.stderr)
-    results, files, pending = {}, {"expert": ""}, []
+    results, files, pending, settings = {}, {"expert": ""}, [], {}
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         running = {}
         if "gail" in args.policies:
@@ -191,7 +193,8 @@ def main() -> None:
                 return
             for v in args.variants:
                 for mu in mus:
-                    old = saved(p, v, mu, args.episodes, files[p], measured_in, args.allow_stale)
+                    settings[(p, v, mu)] = settings_of(p, v, mu, args.episodes, args.batch, files[p])
+                    old = saved(p, v, settings[(p, v, mu)], measured_in, args.allow_stale)
                     if old is not None:
                         results[(p, v, mu)] = old
                     elif not args.report_only:
@@ -200,7 +203,7 @@ def main() -> None:
         def submit():
             while pending and sum(kind == "eval" for kind, *_ in running.values()) < args.jobs:
                 p, v, mu = pending.pop(0)
-                future = pool.submit(evaluate, p, v, mu, args.episodes, args.batch, files[p], measured_in)
+                future = pool.submit(evaluate, p, v, settings[(p, v, mu)], files[p], measured_in)
                 running[future] = ("eval", p, v, mu)
 
         for p in args.policies:

@@ -203,13 +203,13 @@ def main() -> None:
         saved = json.loads((OUT / "grid.json").read_text())
         from peg_torchrl.provenance import differences
 
-        changed = differences(saved["environment"], environment())
+        changed = differences(saved["environment"], environment(entries=[__file__]))
         if changed:
             raise SystemExit(f"{OUT / 'grid.json'} was measured in another environment "
                              f"({'; '.join(changed)}): run the grid again")
         rows, argv, measured_in = saved["rows"], saved["argv"], saved["environment"]
     else:
-        measured_in = environment()
+        measured_in = environment(entries=[__file__])
         rows, argv = simulate_grid(args), sys.argv[1:]
         OUT.mkdir(parents=True, exist_ok=True)
         (OUT / "grid.json").write_text(json.dumps({"rows": rows, "environment": measured_in, "argv": argv},

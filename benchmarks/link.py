@@ -735,7 +735,7 @@ def main(argv=None) -> int:
               f"{os.cpu_count()} CPUs ({share:.1f} %)", flush=True)
     from peg_torchrl.provenance import describe, environment
 
-    results["environment"] = environment()
+    results["environment"] = environment(entries=[__file__])
     print(f"load average before the benchmark: {' / '.join(f'{x:.2f}' for x in results['load_average'])} "
           f"(1 / 5 / 15 min), {results['cpus']} CPUs")
     print(f"measured in: {describe(results['environment'])}")

@@ -100,7 +100,7 @@ def main(argv=None) -> int:
                               "cpu_p99_us": float(cpu99)}
     verdict = "met" if worst_p99 <= 1000 else "NOT met"
     print(f"target wall-clock p99 <= 1000 µs: {verdict} (worst p99 {worst_p99:.1f} µs)")
-    measured_in = environment()
+    measured_in = environment(entries=[__file__])
     print(f"measured in: {describe(measured_in)}")
     if args.figure:
         values = {"threads": args.threads, "iters": args.iters, "warmup": args.warmup, "batch": 1,

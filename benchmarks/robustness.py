@@ -12,20 +12,22 @@ and time against each factor).
     python benchmarks/robustness.py --policies expert --conditions ideal yrc1000 --episodes 20
 
 Every (policy, condition) result is saved in ``outputs/benchmarks/robustness/evals/`` with
-the environment it was measured in (:func:`peg_torchrl.provenance.environment`), and reused
-only when its settings, the policy file and that environment (package versions, the code's
-digest, the CPU) are the same; the trained
-policies are ``peg-train`` runs in ``outputs/benchmarks/robustness/train/<policy>``.
+its settings (:func:`cell_settings`) and the environment it was measured in
+(:func:`peg_torchrl.provenance.environment`: package versions, the digest of the code this
+script runs, itself included, what decides the floats and torch's threads), and reused only
+when both are this run's: otherwise the run says which key differs and measures it again.
+The trained policies are ``peg-train`` runs in ``outputs/benchmarks/robustness/train/<policy>``.
 Where ``outputs/`` is gone (a fresh clone), the cells of the committed figure file stand in
-for their saved results when each is the same measurement (:func:`cell_key`: the robot
-model, the starts, the policy's network, the environment), so a table longer than one
-machine's day is finished by running the same command again: it retrains the policies
-(the same network on the same CPU and code) and measures only the cells still missing.
+for their saved results when each is the same measurement (:func:`cell_key`: its settings
+and environment), so a table longer than one machine's day is finished by running the same
+command again: it retrains the policies (the same network on the same platform and code)
+and measures only the cells still missing.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import math
@@ -184,13 +186,34 @@ def weights_digest(policy_file: str) -> str:
     return h.hexdigest()[:16]
 
 
-def cell_key(robot, episodes: int, weights: str, env: dict) -> str:
-    """What makes two results of one (policy, condition) the same measurement: the cell's
-    robot model, the number of starts, the policy's network (:func:`weights_digest`) and the
-    environment's :data:`~peg_torchrl.provenance.FIGURE_KEYS` (versions, code digest, CPU)."""
+#: The scripted expert's seed in every evaluation (its exploration noise is off: ε = 0).
+EXPERT_SEED = 0
+
+
+@functools.cache
+def eval_seed() -> int:
+    """The held-out starts' seed: ``peg-train``'s ``eval.seed``."""
+    return int(compose([]).eval.seed)
+
+
+def cell_settings(policy: str, robot, episodes: int, batch: int, weights: str) -> dict:
+    """Everything besides the environment that one (policy, condition) result is measured
+    with: the cell's robot model, the task settings of the policy's evaluation
+    (:data:`EVAL_TASK`: the RCC wrist), the starts (their number and seed), the simulations
+    stepped together, and the policy: the scripted expert's seed, or the network it runs
+    (:func:`weights_digest`)."""
+    actor = {"scripted_expert_seed": EXPERT_SEED} if is_expert(policy) else {"network": weights}
+    return {"robot": robot, "task": EVAL_TASK.get(policy, {}), "episodes": episodes, "eval_seed": eval_seed(),
+            "batch": min(batch, episodes), "policy": actor}
+
+
+def cell_key(settings: dict, env: dict) -> str:
+    """What makes two results of one (policy, condition) the same measurement: its settings
+    (:func:`cell_settings`) and the environment's :data:`~peg_torchrl.provenance.FIGURE_KEYS`
+    (versions, the digest of the code the benchmark runs, what decides the floats, threads)."""
     from peg_torchrl.provenance import environment_id
 
-    blob = json.dumps([robot, episodes, weights, environment_id(env)], sort_keys=True)
+    blob = json.dumps([settings, environment_id(env)], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -210,10 +233,11 @@ def from_figure(figure: Optional[dict], policy: str, condition: str, key: str) -
     return None
 
 
-def evaluate(policy: str, condition: str, robot, episodes: int, batch: int, policy_file: str,
-             traces: int, measured_in: dict) -> dict:
-    """One (policy, condition): ``episodes`` held-out starts (``eval.seed`` of ``peg-train``);
-    ``measured_in``: the environment the benchmark started in (its code is what runs)."""
+def evaluate(policy: str, condition: str, settings: dict, policy_file: str, traces: int,
+             measured_in: dict) -> dict:
+    """One (policy, condition) measured with ``settings`` (:func:`cell_settings`: its
+    ``episodes`` held-out starts from ``eval_seed``); ``measured_in``: the environment the
+    benchmark started in (its code is what runs)."""
     import torch
 
     from peg_torchrl.artifacts import load_eval_policy
@@ -221,14 +245,15 @@ def evaluate(policy: str, condition: str, robot, episodes: int, batch: int, poli
     from peg_torchrl.evaluation.metrics import evaluate_policy
 
     torch.set_num_threads(1)
-    seed = int(compose([]).eval.seed)
-    env = make_env(seed, num_envs=min(batch, episodes), workers=1, robot=robot, **EVAL_TASK.get(policy, {}))
-    actor = ScriptedExpert(seed=0).as_module() if is_expert(policy) else load_eval_policy(policy_file).actor
+    robot, episodes, seed = settings["robot"], settings["episodes"], settings["eval_seed"]
+    env = make_env(seed, num_envs=settings["batch"], workers=1, robot=robot, **settings["task"])
+    actor = (ScriptedExpert(seed=settings["policy"]["scripted_expert_seed"]).as_module() if is_expert(policy)
+             else load_eval_policy(policy_file).actor)
     t0 = time.time()
     summary, results = evaluate_policy(env, actor, episodes, seed, traces=traces)
     env.close()
-    out = {"policy": policy, "condition": condition, "robot": robot, "task": EVAL_TASK.get(policy, {}),
-           "episodes": episodes, "seed": seed,
+    out = {"policy": policy, "condition": condition, "settings": settings, "robot": robot,
+           "task": settings["task"], "episodes": episodes, "seed": seed,
            "policy_file": policy_file and str(Path(policy_file).relative_to(ROOT)),
            "policy_sha256": policy_file and _digest(policy_file), "summary": summary.to_dict(),
            "results": [r.to_dict() for r in results], "wall_s": time.time() - t0,
@@ -251,22 +276,45 @@ def result_path(policy: str, condition: str) -> Path:
     return OUT / "evals" / f"{policy}__{safe}.json"
 
 
-def saved(policy: str, condition: str, robot, episodes: int, policy_file: str, now: dict,
-          allow_stale: bool = False):
-    """The saved result when its settings, policy file and environment are ``now``'s (with
-    ``allow_stale``, of another environment too: ``stale`` names what changed)."""
+def saved(policy: str, condition: str, settings: dict, now: dict, allow_stale: bool = False):
+    """The saved result of (``policy``, ``condition``) when its settings are ``settings``
+    (:func:`cell_settings`) and its environment ``now`` (with ``allow_stale``, another
+    environment too: ``stale`` names what changed); else ``None``, saying on stderr which
+    key differs (a damaged file: what is wrong with it)."""
     path = result_path(policy, condition)
     if not path.exists():
         return None
-    out = json.loads(path.read_text())
+    return reusable(path, settings, now, allow_stale)
+
+
+def reusable(path: Path, settings: dict, now: dict, allow_stale: bool = False) -> Optional[dict]:
+    """The result saved at ``path`` when it was measured with ``settings`` in ``now`` (see
+    :func:`saved`), else ``None`` with the reason on stderr."""
     from peg_torchrl.provenance import differences
 
-    changed = differences(out["environment"], now)  # versions, code digest, CPU
+    try:
+        out = json.loads(path.read_text())
+        recorded, env = out["settings"], out["environment"]
+        if not isinstance(recorded, dict) or not isinstance(env, dict):
+            raise TypeError("its settings or environment is not a mapping")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(f"{path}: not a result this benchmark can reuse ({type(exc).__name__}: {exc}): measuring it "
+              "again", file=sys.stderr)
+        return None
+    missing = "not recorded"
+    differ = [f"{k} {recorded.get(k, missing)!r} -> {settings.get(k)!r}"
+              for k in sorted(set(recorded) | set(settings)) if recorded.get(k, missing) != settings.get(k)]
+    if differ:
+        print(f"{path}: measured with other settings ({'; '.join(differ)}): measuring it again",
+              file=sys.stderr)
+        return None
+    changed = differences(env, now)
+    if changed and not allow_stale:
+        print(f"{path}: measured in another environment ({'; '.join(changed)}): measuring it again",
+              file=sys.stderr)
+        return None
     out["stale"] = changed
-    same_env = not changed or allow_stale
-    same = (out["robot"], out["episodes"], out["policy_sha256"]) == (
-        robot, episodes, policy_file and _digest(policy_file))
-    return out if same and same_env else None
+    return out
 
 
 def write(out: dict) -> None:
@@ -510,9 +558,12 @@ def main() -> None:
     unknown = [n for n in names if n not in table]
     if unknown:
         raise SystemExit(f"--conditions {unknown} are invalid: expected some of {list(table)}")
+    import torch
+
     from peg_torchrl.provenance import environment
 
-    measured_in = environment()  # at the start: the code every result is measured with
+    torch.set_num_threads(1)  # what every training and evaluation runs with (train_policy, evaluate)
+    measured_in = environment(entries=[__file__])  # at the start: the code every result is measured with
     if measured_in["dirty"]:
         print("the source tree has uncommitted changes: every result records dirty=True", file=sys.stderr)
     import figures
@@ -524,7 +575,7 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         running = {}
         files = {p: "" for p in args.policies if is_expert(p)}
-        weights = {}
+        weights, settings = {}, {}
         for p in args.policies:
             if not is_expert(p) and not args.report_only:
                 running[pool.submit(train_policy, p)] = ("train", p, None)
@@ -534,8 +585,9 @@ def main() -> None:
         def queue(p):
             weights[p] = weights_digest(files[p])
             for name in names:
-                key = cell_key(table[name], args.episodes, weights[p], measured_in)
-                old = saved(p, name, table[name], args.episodes, files[p], measured_in, args.allow_stale)
+                settings[(p, name)] = cell_settings(p, table[name], args.episodes, args.batch, weights[p])
+                key = cell_key(settings[(p, name)], measured_in)
+                old = saved(p, name, settings[(p, name)], measured_in, args.allow_stale)
                 if old is not None:
                     results[(p, name)] = {**old, "key": key if not old["stale"] else None}
                 elif (kept := from_figure(previous, p, name, key)) is not None:
@@ -547,8 +599,8 @@ def main() -> None:
         def submit():  # keep the pool busy, the headline conditions first
             while pending and sum(kind == "eval" for kind, _, _ in running.values()) < args.jobs:
                 _, _, p, name = pending.pop(0)
-                future = pool.submit(evaluate, p, name, table[name], args.episodes, args.batch, files[p],
-                                     args.traces, measured_in)
+                future = pool.submit(evaluate, p, name, settings[(p, name)], files[p], args.traces,
+                                     measured_in)
                 running[future] = ("eval", p, name)
 
         if args.report_only:
@@ -572,8 +624,7 @@ def main() -> None:
                     queue(p)
                 else:
                     write(value)
-                    results[(p, name)] = {**value, "key": cell_key(table[name], args.episodes, weights[p],
-                                                                    value["environment"])}
+                    results[(p, name)] = {**value, "key": cell_key(value["settings"], value["environment"])}
                     print(f"{LABELS[p]:22s} {name:24s} {_cell_text(summarise(value))}  "
                           f"({value['wall_s']:.0f} s)", flush=True)
             submit()

@@ -16,17 +16,22 @@ Each (algo, seed) is one ``peg-train`` run (``train()`` through Hydra's compose 
 ``outputs/benchmarks/sample_efficiency/<algo>_seed<k>``; the untrained policy of each seed
 is evaluated on the same starts as episode 0. BC needs no env episode: its point is at 0.
 
-A saved run (its ``bench.json``) is reused only when its settings and the environment it was
-measured in (:data:`peg_torchrl.provenance.FIGURE_KEYS`: Python, torch, numpy, torchrl,
-tensordict, MuJoCo and dm_control versions, the code's digest, the CPU) are this one's;
-otherwise it runs again. ``--allow-stale`` reuses a run of another environment instead and
-marks each figure it enters as stale, naming what changed; ``--from-runs`` renders saved
-runs only, under the same check (a stale run is left out unless ``--allow-stale``).
+A saved run (its ``bench.json``) is reused only when its settings (the env and algorithm
+configs, the overrides, the simulator's releases and the demonstrations' content) and the
+environment it was measured in (:data:`peg_torchrl.provenance.FIGURE_KEYS`: Python, torch,
+numpy, torchrl, tensordict, MuJoCo and dm_control versions, the digest of the code this
+script runs, itself included, what decides the floats and torch's threads) are this one's;
+otherwise it says which differs and runs again. ``--allow-stale`` reuses a run of another
+environment instead and marks each figure it enters as stale, naming what changed;
+``--from-runs`` renders saved runs only, under the same check (a stale run is left out
+unless ``--allow-stale``).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import hashlib
 import json
 import math
 import sys
@@ -107,7 +112,7 @@ def run(algo: str, seed: int, args) -> dict:
     run_dir = args.out / f"{algo}_seed{seed}"
     saved = run_dir / "bench.json"
     cfg = compose(overrides(algo, seed, args))
-    env_cfg, algo_cfg, _, simulator = settings = run_settings(cfg, algo, seed, args)
+    env_cfg, algo_cfg, _, simulator, _ = settings = run_settings(cfg, algo, seed, args)
     if saved.exists() and not args.rerun:
         out, problem = reusable(json.loads(saved.read_text()), algo, seed, args, settings)
         if out is not None:
@@ -129,24 +134,48 @@ def run(algo: str, seed: int, args) -> dict:
     loop_wall = result["train_wall_s"] + sum(row.get("eval_wall_s", 0.0) for row in history)
     out = {"algo": algo, "seed": seed, "curve": curve, "train_wall_s": loop_wall, "run_wall_s": wall,
            "overrides": overrides(algo, seed, args), "env": env_cfg, "algo_config": algo_cfg,
-           "simulator_versions": simulator, "environment": MEASURED_IN}
+           "simulator_versions": simulator, "demos": demos_digest(cfg.demos.path),  # recorded by now
+           "environment": measured_in()}
     tmp = saved.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1))
     tmp.replace(saved)
     return out
 
 
-#: The environment this process measures in (read once: the code imported at the start).
-MEASURED_IN = environment()
+@functools.cache
+def measured_in() -> dict:
+    """The environment this process measures in, read once (the code imported at the start),
+    after :func:`main` sets torch's threads: the code of this script and what it imports."""
+    return environment(entries=[__file__])
+
+
+def demos_digest(path) -> Optional[str]:
+    """SHA-256 (16 hex digits) of a demonstration dataset's content (every step's arrays, in
+    key order), not of its path or files; ``None`` when ``path`` holds none yet (the run
+    records it)."""
+    from peg_torchrl.data import read_demos
+
+    if not (Path(path) / "meta.json").exists():
+        return None
+    steps = read_demos(path).steps
+    h = hashlib.sha256()
+    for key in sorted(steps.keys(True, True), key=str):
+        a = steps.get(key).detach().cpu().contiguous().numpy()
+        h.update(f"{key} {a.dtype} {a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
 
 
 def run_settings(cfg, algo: str, seed: int, args) -> tuple:
     """What a saved run must share with this command: the env and algorithm configs, the
-    overrides and the simulator's versions."""
+    overrides, the simulator's versions and the demonstrations' content."""
     from omegaconf import OmegaConf
 
     return (OmegaConf.to_container(cfg.env, resolve=True), OmegaConf.to_container(cfg.algo, resolve=True),
-            overrides(algo, seed, args), simulator_versions())
+            overrides(algo, seed, args), simulator_versions(), demos_digest(cfg.demos.path))
+
+
+SETTINGS = ("env config", "algorithm config", "overrides", "simulator releases", "demonstrations")
 
 
 def reusable(out: dict, algo: str, seed: int, args, settings: Optional[tuple] = None) -> tuple:
@@ -156,11 +185,14 @@ def reusable(out: dict, algo: str, seed: int, args, settings: Optional[tuple] = 
     environment is reused with ``stale`` naming what changed."""
     if settings is None:
         settings = run_settings(compose(overrides(algo, seed, args)), algo, seed, args)
-    recorded = (out.get("env"), out.get("algo_config"), out.get("overrides"), out.get("simulator_versions"))
+    recorded = (out.get("env"), out.get("algo_config"), out.get("overrides"), out.get("simulator_versions"),
+                out.get("demos", "not recorded"))
     if recorded != settings:
-        return None, ("used other settings (other episodes, evaluation period, algorithm defaults or MuJoCo "
-                      "release)")
-    changed = differences(out.get("environment"), MEASURED_IN)
+        differ = [name for name, a, b in zip(SETTINGS, recorded, settings) if a != b]
+        if settings[-1] is None and "demonstrations" in differ:
+            differ[differ.index("demonstrations")] = f"demonstrations (none at {args.demos} now)"
+        return None, f"used other settings ({', '.join(differ)})"
+    changed = differences(out.get("environment"), measured_in())
     if not changed:
         return {**out, "stale": []}, None
     if args.allow_stale:
@@ -401,7 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main() -> None:
     args = build_parser().parse_args()
-    torch.set_num_threads(1)
+    torch.set_num_threads(1)  # before the environment is read: it records the threads
+    measured_in()
     from peg_torchrl.conf_schema import register
 
     register()
@@ -433,9 +466,10 @@ def main() -> None:
         from figures import write as write_figure
 
         demonstrator = demonstrator_on_starts(args)
+        # the runs' environments, and this process's: it measured the expert and the demonstrator
         path = write_figure(args.figure, figure_values(table, expert, demonstrator),
                             command_line("sample_efficiency.py"),
-                            [r["environment"] for r in runs if r.get("environment")])
+                            [r["environment"] for r in runs if r.get("environment")] + [measured_in()])
         plot(table, path.with_suffix(".png"))
         print(f"wrote {path} and {path.with_suffix('.png')}", file=sys.stderr)
     docs = Path(args.docs)

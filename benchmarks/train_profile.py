@@ -181,7 +181,7 @@ def provenance() -> dict:
     commit, code digest, CPU, cores, threads), with the date, host and load."""
     from peg_torchrl.provenance import environment
 
-    return {**environment(), "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+    return {**environment(entries=[__file__]), "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
             "host": platform.node(), "load_avg_1min": os.getloadavg()[0]}
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from conftest import import_benchmark
 
-from peg_torchrl.provenance import code_digest, environment
+from peg_torchrl.provenance import environment, legacy_code_digest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,13 +79,14 @@ def tree(tmp_path):
 def test_a_robustness_figure_of_other_code_says_so_and_a_typed_number_fails(robustness, figures, tree):
     results = {("expert", "ideal"): _result("expert", "ideal", 9)}
     values = robustness.figure_values(results, ["expert"], ["ideal"], 10)
-    old = {**environment(), "code": "0123456789abcdef", "commit": "feedc0de" * 5, "dirty": False}
+    recorded_then = {k: v for k, v in environment().items() if k != "code_files"}  # from before the list
+    old = {**recorded_then, "code": "0123456789abcdef", "commit": "feedc0de" * 5, "dirty": False}
     figures.write("robustness", values, "python benchmarks/robustness.py --episodes 10", [old], root=tree)
     assert "docs/robustness.md: robustness" in figures.render(tree)
     doc = (tree / "docs" / "robustness.md").read_text()
     assert "| ideal | 90 % [70, 100], 13.8 s, 0 jams |" in doc
     assert ("measured with earlier code (commit feedc0defe, code 0123456789abcdef; "
-            f"this tree: {code_digest(tree)})") in doc
+            f"this tree: {legacy_code_digest(tree)})") in doc
     assert "Measured in: code 0123456789abcdef, commit feedc0de" in doc
     assert figures.render(tree, check=True) == []
     (tree / "docs" / "robustness.md").write_text(doc.replace("| ideal | 90 %", "| ideal | 95 %"))
@@ -146,7 +147,8 @@ def test_a_cell_of_the_committed_figure_is_reused_only_as_the_same_measurement(r
     """A fresh clone has no outputs/: the figure file's cells stand in for their saved results
     when robot, starts, network and environment are the same, and render the same tables."""
     now = environment()
-    key = robustness.cell_key("yrc1000", 10, "w1", now)
+    settings = robustness.cell_settings("gail", "yrc1000", 10, 25, "w1")
+    key = robustness.cell_key(settings, now)
     mus = [0.05] * 4 + [0.07] * 3 + [0.09] * 3
     results = {("gail", "yrc1000"): {**_result("gail", "yrc1000", 8, frictions=mus), "key": key},
                ("gail", "ideal"): _result("gail", "ideal", 10)}  # no key: never reused
@@ -163,17 +165,75 @@ def test_a_cell_of_the_committed_figure_is_reused_only_as_the_same_measurement(r
     assert again["cells"] == [c for c in values["cells"] if c["condition"] == "yrc1000"]
     assert "| GAIL (default) | 4/4 | 3/3 | 1/3 |" in robustness.report(again, command)
 
-    other_code = {**now, "code": "0123456789abcdef"}
-    other_cpu = {**now, "cpu": "another CPU"}
-    for robot, starts, weights, env in (("ideal", 10, "w1", now), ("yrc1000", 100, "w1", now),
-                                        ("yrc1000", 10, "w2", now), ("yrc1000", 10, "w1", other_code),
-                                        ("yrc1000", 10, "w1", other_cpu)):
-        changed = robustness.cell_key(robot, starts, weights, env)
-        assert robustness.from_figure(figure, "gail", "yrc1000", changed) is None
-    # the commit is not the code
-    assert robustness.cell_key("yrc1000", 10, "w1", {**now, "commit": "f" * 40}) == key
+    other = {"code": {**now, "code": "0123456789abcdef"}, "threads": {**now, "threads": 7},
+             "floats": {**now, "floats": "x86_64, torch DEFAULT"}}
+    for env in other.values():
+        assert robustness.from_figure(figure, "gail", "yrc1000", robustness.cell_key(settings, env)) is None
+    for changed in (robustness.cell_settings("gail", "ideal", 10, 25, "w1"),
+                    robustness.cell_settings("gail", "yrc1000", 100, 25, "w1"),
+                    robustness.cell_settings("gail", "yrc1000", 10, 5, "w1"),  # another batch
+                    robustness.cell_settings("gail", "yrc1000", 10, 25, "w2"),
+                    robustness.cell_settings("gail_dr_rcc", "yrc1000", 10, 25, "w1")):  # the RCC wrist
+        assert changed != settings
+        assert robustness.from_figure(figure, "gail", "yrc1000", robustness.cell_key(changed, now)) is None
+    # the commit is not the code, nor the CPU's name what decides its floats
+    assert robustness.cell_key(settings, {**now, "commit": "f" * 40, "cpu": "another CPU"}) == key
     assert robustness.from_figure(figure, "bc", "yrc1000", key) is None
     assert robustness.from_figure(None, "gail", "yrc1000", key) is None
+
+
+def test_the_expert_is_keyed_by_its_seed_and_task_not_an_empty_network(robustness, monkeypatch):
+    plain = robustness.cell_settings("expert", "ideal", 10, 25, "")
+    rcc = robustness.cell_settings("expert_rcc", "ideal", 10, 25, "")
+    assert plain["policy"] == {"scripted_expert_seed": robustness.EXPERT_SEED} and plain["task"] == {}
+    assert rcc["task"] == robustness.RCC and robustness.cell_key(plain, {}) != robustness.cell_key(rcc, {})
+    monkeypatch.setattr(robustness, "EXPERT_SEED", 1)
+    assert robustness.cell_settings("expert", "ideal", 10, 25, "")["policy"] != plain["policy"]
+
+
+def _saved_cell(robustness, monkeypatch, tmp_path, settings, env):
+    monkeypatch.setattr(robustness, "OUT", tmp_path / "out")
+    out = {**_result("expert", "ideal", 9), "settings": settings, "environment": env}
+    robustness.write(out)
+    return robustness.result_path("expert", "ideal")
+
+
+def test_a_saved_result_of_another_setting_is_measured_again_naming_it(robustness, monkeypatch, tmp_path,
+                                                                     capsys):
+    now = environment()
+    settings = robustness.cell_settings("expert", "ideal", 10, 25, "")
+    _saved_cell(robustness, monkeypatch, tmp_path, settings, now)
+    assert robustness.saved("expert", "ideal", settings, now)["settings"] == settings
+    other = robustness.cell_settings("expert", "ideal", 10, 5, "")
+    assert robustness.saved("expert", "ideal", other, now) is None
+    assert "measured with other settings (batch 10 -> 5): measuring it again" in capsys.readouterr().err
+
+
+def test_a_saved_result_of_other_benchmark_code_is_measured_again(robustness, monkeypatch, tmp_path, capsys):
+    from peg_torchrl import provenance
+
+    tree = tmp_path / "tree"
+    for part in ("peg_torchrl", "conf", "benchmarks"):
+        shutil.copytree(ROOT / part, tree / part, ignore=shutil.ignore_patterns("__pycache__"))
+    script = tree / "benchmarks" / "robustness.py"
+    before = environment(tree, entries=[script])
+    settings = robustness.cell_settings("expert", "ideal", 10, 25, "")
+    _saved_cell(robustness, monkeypatch, tmp_path, settings, before)
+    script.write_text(script.read_text().replace("EXPERT_SEED = 0", "EXPERT_SEED = 0  # one line changed"))
+    provenance._source.cache_clear()  # the code a new process would import
+    after = environment(tree, entries=[script])
+    assert after["code"] != before["code"]
+    assert robustness.saved("expert", "ideal", settings, before) is not None
+    assert robustness.saved("expert", "ideal", settings, after) is None
+    why = f"measured in another environment (code {before['code']} -> {after['code']})"
+    assert why in capsys.readouterr().err
+
+
+def test_a_damaged_saved_result_is_measured_again(robustness, monkeypatch, tmp_path, capsys):
+    path = _saved_cell(robustness, monkeypatch, tmp_path, {}, environment())
+    path.write_text(path.read_text()[:40])
+    assert robustness.saved("expert", "ideal", {}, environment()) is None
+    assert "not a result this benchmark can reuse (JSONDecodeError" in capsys.readouterr().err
 
 
 def test_a_cell_without_successes_is_strict_json_and_renders(robustness, figures, tree):

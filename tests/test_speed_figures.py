@@ -10,14 +10,16 @@ from __future__ import annotations
 import functools
 import json
 import re
+from pathlib import Path
 
 import pytest
 from conftest import import_benchmark
 
-from peg_torchrl.provenance import environment
+from peg_torchrl.provenance import changed_code, environment, file_digest
 
 figures = import_benchmark("figures")
 speed_figures = import_benchmark("speed_figures")
+ROOT = Path(__file__).resolve().parents[1]
 ROWS = dict(speed_figures.ROWS)
 
 
@@ -36,8 +38,11 @@ def check_provenance(fig: dict, script: str, argv: list[str]) -> None:
     assert fig["command"] == f"python benchmarks/{script} " + " ".join(argv)
     assert re.fullmatch(r"\d{4}-\d\d-\d\d \d\d:\d\d", fig["written_utc"])
     env, now = fig["environments"][0], environment()
-    for key in ("python", "torch", "mujoco", "commit", "code", "cpu", "cores"):
+    for key in ("python", "torch", "mujoco", "commit", "floats", "cpu", "cores"):
         assert env[key] == now[key], key
+    # the benchmark's own code and what it imports, all of it this tree's
+    assert changed_code(env) is None and env["code"] != now["code"]
+    assert file_digest(ROOT / "benchmarks" / script) in env["code_files"]
     json.dumps(fig["values"], allow_nan=False)  # plain JSON
 
 
@@ -86,7 +91,8 @@ def _report(overrides: list[str], workers, wall: float) -> dict:
     """A report of the shape train_profile.profile returns."""
     seconds = {c: 1.0 for c in import_benchmark("train_profile").CATEGORIES}
     seconds["physics"] = wall / 3
-    prov = {**environment(), "date_utc": "2026-12-17 10:00", "host": "h", "load_avg_1min": 1.04}
+    prov = {**environment(entries=[ROOT / "benchmarks" / "train_profile.py"]), "date_utc": "2026-12-17 10:00",
+            "host": "h", "load_avg_1min": 1.04}
     return {"overrides": overrides, "wall_s": wall, "seconds": seconds, "control_steps": 60000,
             "physics_calls": 3000, "wall_over_physics": 3.0, "train_wall_s": wall - 30,
             "eval_success_rate": 0.95, "eval_insertion_time_mean_s": 12.14, "eval_episodes": 20,
@@ -132,7 +138,8 @@ def test_train_profile_writes_a_real_runs_times(monkeypatch, tmp_path, capfd):
             f"{run['wall_over_physics']:.2f}") in out
     assert (f"held-out: success {run['eval_success_rate']:.0%}, insertion time mean "
             f"{run['eval_insertion_time_mean_s']:.2f} s") in out
-    assert fig["environments"][0]["code"] == environment()["code"]
+    script = ROOT / "benchmarks" / "train_profile.py"
+    assert fig["environments"][0]["code"] == environment(entries=[script])["code"]
     text = rows_text("train_profile", fig)
     assert f"{run['wall_s']:.0f} s; {run['train_wall_s']:.0f} s; {run['physics_s']:.0f} s; " \
            f"{run['wall_over_physics']:.2f}" in text
