@@ -2,6 +2,7 @@
 teleop driven by a replay device), and the Fig. 6 plot."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -23,6 +24,7 @@ from peg_torchrl.collection.devices import DEFAULT_BINDINGS
 from peg_torchrl.conf_schema import register
 from peg_torchrl.data import DemoDataError, plot_episode, read_demos
 from peg_torchrl.data.plot import main as plot_main
+from peg_torchrl.data.store import recording, writer_lock_file
 
 register()
 QUICK = ["env.clearance_um=50", "env.task.geometry.hole_depth_mm=3"]
@@ -108,6 +110,61 @@ def test_peg_collect_rejects_a_bad_dataset_with_one_clear_error(tmp_path):
     cfg = _compose([*QUICK, "demos.source=human"])
     with pytest.raises(ValueError, match="demos.source='human' is invalid"):
         collect(cfg, tmp_path / "run")
+
+
+def _collect(tmp_path, run, *overrides):
+    cmd = [sys.executable, "-c", "from peg_torchrl.cli import collect_main; collect_main()",
+           *QUICK, f"hydra.run.dir={tmp_path / run}", *overrides]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=400)
+
+
+def _files(path):
+    return {p.relative_to(path): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def test_a_second_recorder_into_a_dataset_being_recorded_is_refused_and_seeds_stay_distinct(tmp_path):
+    """Two recorders on one 2-episode dataset: the second ``peg-collect`` starts while the
+    first (this process) is between its two appends, where both once chose the same next
+    seeds. It is refused in one line naming the dataset and the first, and writes nothing;
+    run after the first, it continues the seeds: 0 to 5, each once."""
+    demos = tmp_path / "shared"
+    first = _collect(tmp_path, "run0", "n_episodes=2", f"demos.path={demos}")
+    assert first.returncode == 0, first.stderr[-3000:]
+    refused = []
+
+    def between_appends(summary):
+        if refused or summary.saved_as is None:
+            return
+        before = _files(demos)
+        refused.append(_collect(tmp_path, "run1", "n_episodes=2", f"demos.path={demos}"))
+        assert _files(demos) == before
+
+    record_scripted(demos, 2, seed=0, progress=between_appends, clearance_um=50.0, hole_depth_mm=3.0)
+    (out,) = refused
+    assert out.returncode == 2, out.stderr[-3000:]
+    (line,) = out.stderr.strip().splitlines()
+    assert line.startswith(f"peg-collect: {demos}: another recorder is writing into this dataset "
+                           f"(a scripted recording, pid {os.getpid()} on "), line
+    assert not (tmp_path / "run1").exists()
+    second = _collect(tmp_path, "run2", "n_episodes=2", f"demos.path={demos}")
+    assert second.returncode == 0, second.stderr[-3000:]
+    episodes = read_demos(demos).meta["episodes"]
+    assert [e["seed"] for e in episodes] == [0, 1, 2, 3, 4, 5]
+    assert [e["attempt"] for e in episodes] == [0, 1, 2, 3, 4, 5]
+    assert writer_lock_file(demos).read_text() == ""  # no holder left named
+
+
+def test_a_teleop_recorder_into_a_dataset_being_recorded_is_refused(tmp_path):
+    source = tmp_path / "scripted"
+    record_scripted(source, 1, seed=0, progress=False, clearance_um=50.0, hole_depth_mm=3.0)
+    teleop = tmp_path / "teleop"
+    with recording(teleop, "a recording of this test"):
+        out = _collect(tmp_path, "run", "demos=teleop", "device=replay", f"device.path={source}",
+                       "demos.viewer=false", "demos.realtime=false", "n_episodes=1", f"demos.path={teleop}")
+    assert out.returncode == 2, out.stderr[-3000:]
+    (line,) = out.stderr.strip().splitlines()
+    assert f"{teleop}: another recorder is writing into this dataset (a recording of this test, pid" in line
+    assert not teleop.exists()
 
 
 def test_plot_writes_a_png_like_fig_6(tmp_path):

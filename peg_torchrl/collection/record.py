@@ -8,7 +8,6 @@ missing (what training calls first).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -19,7 +18,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Compose, InitTracker, StepCounter, TransformedEnv
 
 from peg_torchrl.data.layout import FIELDS, OBSERVATION_FIELDS
-from peg_torchrl.data.store import DemoDataError, DemoStore
+from peg_torchrl.data.store import DemoDataError, DemoStore, recording
 
 #: Number of demonstrations the paper used, and the default dataset size.
 DEFAULT_N_EPISODES = 8
@@ -116,7 +115,10 @@ def record_scripted(path, n_episodes: int = DEFAULT_N_EPISODES, *, seed: int = 0
     ``path`` (created, or appended to when it exists with the same clearance).
 
     Attempt ``a`` seeds the env and the expert with ``seed + a``, so every episode is
-    reproducible on its own; attempts continue after the dataset's last one.
+    reproducible on its own; attempts continue after the dataset's last one. The whole
+    recording holds the dataset's writer lock (:func:`~peg_torchrl.data.store.recording`):
+    a second recorder into the same dataset at once is refused with a
+    :class:`~peg_torchrl.data.DemoDataError` naming the one recording.
 
     Args:
         epsilon: action noise: probability of a uniformly random action each step.
@@ -145,52 +147,55 @@ def record_scripted(path, n_episodes: int = DEFAULT_N_EPISODES, *, seed: int = 0
     settings["epsilon"] = epsilon
     # validated before anything is written; stored whole, defaults included
     settings = dict(ScriptedExpert(**settings).settings)
-    store = DemoStore.create(
-        path, clearance_um=config.geometry.clearance_um, source="scripted",
-        control_timestep_s=config.episode.control_timestep_s, task=config.to_dict(), seed=seed,
-        recorder={"expert": "ScriptedExpert", "settings": settings, "only_success": only_success,
-                  "label": label},
-    )
-    stored_label = (store.read_meta().get("recorder") or {}).get("label", "executed")
-    if stored_label != label:
-        raise DemoDataError(store.meta_file, "recorder.label", f"the dataset's actions are {stored_label!r} "
-                            f"labels, this recording's {label!r}: record into another directory")
-    done_before = store.episodes()
-    first = max((ep.get("attempt", -1) for ep in done_before), default=-1) + 1
-    max_steps = int(round(config.episode.time_limit_s / config.episode.control_timestep_s)) + 1
-    bar, report = _progress(progress, n_episodes, "peg-collect scripted")
-    results: list[EpisodeSummary] = []
-    saved = 0
-    try:
-        for attempt in range(first, first + max_attempts):
-            if saved >= n_episodes:
-                break
-            episode_seed = seed + attempt
-            env.set_seed(episode_seed)
-            policy = ScriptedExpert(**settings, seed=episode_seed).as_module(intended_key=INTENDED_KEY)
-            with torch.no_grad():
-                rollout = env.rollout(max_steps, policy, break_when_any_done=True)
-            steps = demo_steps(rollout, action=rollout.get(INTENDED_KEY) if label == "intended" else None)
-            success = bool(steps.get(("next", "terminated"))[-1])
-            summary = EpisodeSummary(attempt=attempt, seed=episode_seed, success=success,
-                                     steps=steps.batch_size[0],
-                                     duration_s=steps.batch_size[0] * config.episode.control_timestep_s)
-            if success or not only_success:
-                summary.saved_as = store.append(steps, seed=episode_seed,
-                                                info={"attempt": attempt, "source": "scripted",
-                                                      **episode_cell(rollout)})
-                saved += 1
-                if bar is not None:
-                    bar.update(1)
-            results.append(summary)
-            report(summary)
-    finally:
-        if bar is not None:
-            bar.close()
-    if saved < n_episodes:
-        raise RuntimeError(f"{store.path}: recorded only {saved} of {n_episodes} episodes in "
-                           f"{max_attempts} attempts; raise max_attempts or check the task settings")
-    return results
+    # the next attempt (its seed) is chosen and every episode appended under the writer lock
+    with recording(path, "a scripted recording"):
+        store = DemoStore.create(
+            path, clearance_um=config.geometry.clearance_um, source="scripted",
+            control_timestep_s=config.episode.control_timestep_s, task=config.to_dict(), seed=seed,
+            recorder={"expert": "ScriptedExpert", "settings": settings, "only_success": only_success,
+                      "label": label},
+        )
+        stored_label = (store.read_meta().get("recorder") or {}).get("label", "executed")
+        if stored_label != label:
+            raise DemoDataError(store.meta_file, "recorder.label", f"the dataset's actions are "
+                                f"{stored_label!r} labels, this recording's {label!r}: record into another "
+                                "directory")
+        done_before = store.episodes()
+        first = max((ep.get("attempt", -1) for ep in done_before), default=-1) + 1
+        max_steps = int(round(config.episode.time_limit_s / config.episode.control_timestep_s)) + 1
+        bar, report = _progress(progress, n_episodes, "peg-collect scripted")
+        results: list[EpisodeSummary] = []
+        saved = 0
+        try:
+            for attempt in range(first, first + max_attempts):
+                if saved >= n_episodes:
+                    break
+                episode_seed = seed + attempt
+                env.set_seed(episode_seed)
+                policy = ScriptedExpert(**settings, seed=episode_seed).as_module(intended_key=INTENDED_KEY)
+                with torch.no_grad():
+                    rollout = env.rollout(max_steps, policy, break_when_any_done=True)
+                steps = demo_steps(rollout, action=rollout.get(INTENDED_KEY) if label == "intended" else None)
+                success = bool(steps.get(("next", "terminated"))[-1])
+                summary = EpisodeSummary(attempt=attempt, seed=episode_seed, success=success,
+                                         steps=steps.batch_size[0],
+                                         duration_s=steps.batch_size[0] * config.episode.control_timestep_s)
+                if success or not only_success:
+                    summary.saved_as = store.append(steps, seed=episode_seed,
+                                                    info={"attempt": attempt, "source": "scripted",
+                                                          **episode_cell(rollout)})
+                    saved += 1
+                    if bar is not None:
+                        bar.update(1)
+                results.append(summary)
+                report(summary)
+        finally:
+            if bar is not None:
+                bar.close()
+        if saved < n_episodes:
+            raise RuntimeError(f"{store.path}: recorded only {saved} of {n_episodes} episodes in "
+                               f"{max_attempts} attempts; raise max_attempts or check the task settings")
+        return results
 
 
 def _progress(progress, total: int, desc: str):
@@ -215,7 +220,7 @@ def ensure_demos(path, n_episodes: int = DEFAULT_N_EPISODES, **record_kwargs: An
     take turns on a lock file beside the dataset: one records, the others then find the
     finished dataset."""
     path = Path(path)
-    with _recording_lock(path):
+    with recording(path, "a scripted recording (ensure_demos)", wait=True):
         store = DemoStore(path)
         if store.exists():
             meta = store.read_meta()
@@ -232,20 +237,3 @@ def ensure_demos(path, n_episodes: int = DEFAULT_N_EPISODES, **record_kwargs: An
         record_scripted(path, n_episodes, **record_kwargs)
         return store.path
 
-
-@contextlib.contextmanager
-def _recording_lock(path: Path):
-    """An exclusive advisory lock on ``.<name>.recording.lock`` beside ``path`` (released
-    by the OS if the holder dies; no lock where ``fcntl`` is missing)."""
-    try:
-        import fcntl
-    except ImportError:
-        yield
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path.parent / f".{path.name}.recording.lock", "a") as f:
-        fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)

@@ -28,7 +28,7 @@ from torchrl.envs.utils import step_mdp
 from peg_torchrl.collection.devices import InputDevice
 from peg_torchrl.collection.labels import WrenchLabeller
 from peg_torchrl.collection.record import EpisodeSummary, _progress, demo_steps, episode_cell
-from peg_torchrl.data.store import DemoStore
+from peg_torchrl.data.store import DemoStore, recording
 
 
 @dataclass
@@ -411,7 +411,8 @@ def run_teleop(path, device: InputDevice, n_episodes: int = 8, *, seed: int = 0,
     :func:`peg_torchrl.envs.make_env`) and runs a :class:`TeleopSession`. ``env``: drive
     this bare wrench-mode env instead (e.g. the robot: ``make_hardware_env(...,
     transforms=False, mode="wrench")``); it has no simulation to show, so ``viewer`` must
-    then be ``False`` (or a viewer-like object).
+    then be ``False`` (or a viewer-like object). A second recorder into the same dataset at
+    once is refused (:func:`~peg_torchrl.data.store.recording`).
     """
     from peg_torchrl.envs import make_env
 
@@ -424,10 +425,12 @@ def run_teleop(path, device: InputDevice, n_episodes: int = 8, *, seed: int = 0,
     config = env.config
     mapping = mapping or CommandMapping()
     labeller = labeller or WrenchLabeller(control_timestep_s=config.episode.control_timestep_s)
-    store = DemoStore.create(path, clearance_um=config.geometry.clearance_um, source="teleop",
-                             control_timestep_s=config.episode.control_timestep_s, task=config.to_dict(),
-                             seed=seed, recorder=teleop_recorder_info(mapping, labeller, device))
-    session = TeleopSession(env, device, store, mapping=mapping, labeller=labeller, n_episodes=n_episodes,
-                            seed=seed, save_failures=save_failures, realtime=realtime, viewer=viewer,
-                            progress=progress, max_ticks=max_ticks)
-    return session.run()
+    # the next attempt (its seed) is chosen and every episode appended under the writer lock
+    with recording(path, "a teleop recording"):
+        store = DemoStore.create(path, clearance_um=config.geometry.clearance_um, source="teleop",
+                                 control_timestep_s=config.episode.control_timestep_s, task=config.to_dict(),
+                                 seed=seed, recorder=teleop_recorder_info(mapping, labeller, device))
+        session = TeleopSession(env, device, store, mapping=mapping, labeller=labeller,
+                                n_episodes=n_episodes, seed=seed, save_failures=save_failures,
+                                realtime=realtime, viewer=viewer, progress=progress, max_ticks=max_ticks)
+        return session.run()

@@ -23,6 +23,7 @@ import json
 import math
 import os
 import shutil
+import socket
 import uuid
 from collections.abc import Mapping
 from pathlib import Path
@@ -533,6 +534,64 @@ class DemoStore:
             if entry.name.startswith(_TMP_PREFIX) or (
                     entry.name.startswith(_STEPS_PREFIX) and entry.name != meta["steps_dir"]):
                 _remove_tree(entry)
+
+
+#: Datasets this process holds the writer lock of (path -> depth): the lock is reentrant
+#: within a process, so that a caller holding it can record through another function.
+_WRITING: dict[Path, int] = {}
+
+
+def writer_lock_file(path) -> Path:
+    """The writer lock of the dataset at ``path``: ``.<name>.recording.lock`` beside it."""
+    path = Path(path)
+    return path.parent / f".{path.name}.recording.lock"
+
+
+@contextlib.contextmanager
+def recording(path, what: str, wait: bool = False):
+    """Hold the writer lock of the dataset at ``path`` for a whole recording: from choosing
+    the next attempt (and so its seed) to the last append, one recorder at a time.
+
+    An exclusive advisory ``flock`` on :func:`writer_lock_file` (released by the OS if the
+    holder dies), which names its holder (``what``, pid, host, since when) while held.
+    ``wait``: block until the holder is done (the jobs of a sweep recording the same demos
+    take turns); else a dataset another process records into raises
+    :class:`DemoDataError` naming the dataset and that holder, and nothing is written.
+    Reentrant within a process; no lock where ``fcntl`` is missing (not POSIX)."""
+    path = Path(path).absolute()
+    if _WRITING.get(path):
+        _WRITING[path] += 1
+        try:
+            yield
+        finally:
+            _WRITING[path] -= 1
+        return
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    lock = writer_lock_file(path)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock, "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            holder = lock.read_text(encoding="utf-8", errors="replace").strip() or "another process"
+            raise DemoDataError(path, None, f"another recorder is writing into this dataset ({holder}; "
+                                f"lock {lock.name}): wait for it to finish, or record into another "
+                                "directory") from None
+        try:
+            f.truncate(0)
+            f.write(f"{what}, pid {os.getpid()} on {socket.gethostname()} since {_now()}")
+            f.flush()
+            _WRITING[path] = 1
+            yield
+        finally:
+            _WRITING.pop(path, None)
+            f.truncate(0)
+            f.flush()
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def _commit_file(tmp: Path, target: Path) -> None:
