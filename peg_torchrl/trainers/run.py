@@ -199,10 +199,16 @@ def train(cfg: DictConfig, run_dir, user_overrides: Optional[list[str]] = None,
         set_rng_state(payload["state"]["rng"])
         history = payload["state"]["history"]
         start = payload["iteration"]
-        if start >= algo.n_iterations or getattr(algo, "done", False):
+        trained = start >= algo.n_iterations or getattr(algo, "done", False)
+        if trained and is_finished(run_dir):
             _close(eval_env, batch_env, train_env)
             return _finished(run_dir, payload, algo)
-        print(f"resuming {run_dir} from {payload['path']} (iteration {start} of {algo.n_iterations})")
+        if trained:  # killed after its last checkpoint: what follows training is still to do
+            write_history(run_dir / "metrics.jsonl", history)  # its last row may not have been written
+            print(f"finishing {run_dir} from {payload['path']} (trained: iteration {start} of "
+                  f"{algo.n_iterations}): the held-out evaluation, policy.pt and metrics.json")
+        else:
+            print(f"resuming {run_dir} from {payload['path']} (iteration {start} of {algo.n_iterations})")
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     log_dir = run_dir / "logs"
     if payload is not None and cfg.logger.backend == "csv":
@@ -298,17 +304,21 @@ def _close(*envs) -> None:
             env.close()
 
 
+def is_finished(run_dir) -> bool:
+    """Whether a run wrote what follows its training: ``policy.pt`` and ``metrics.json``
+    (written last, atomically, so that it exists only once the rest is done)."""
+    run_dir = Path(run_dir)
+    return (run_dir / "metrics.json").is_file() and (run_dir / "policy.pt").is_file()
+
+
 def _finished(run_dir: Path, payload: dict, algo) -> dict:
-    """``resume=`` of a run that has nothing left to train: say so, evaluate nothing again,
+    """``resume=`` of a finished run (:func:`is_finished`): say so, evaluate nothing again,
     return the run's recorded result (``metrics.json``)."""
     print(f"{run_dir} is finished (iteration {payload['iteration']} of {algo.n_iterations}): nothing to "
           f"resume; its results are in {run_dir / 'metrics.json'} (peg-eval checkpoint={run_dir} "
           "evaluates it again)")
-    metrics = run_dir / "metrics.json"
-    if metrics.is_file():
-        data = json.loads(metrics.read_text())
-        return {k: v for k, v in data.items() if k not in ("config", "history")}
-    return {"algo": algo.name, "run_dir": str(run_dir), "iterations": payload["iteration"]}
+    data = json.loads((run_dir / "metrics.json").read_text())
+    return {k: v for k, v in data.items() if k not in ("config", "history")}
 
 
 def _evaluation_env(cfg: DictConfig, eval_env):
@@ -332,4 +342,4 @@ def _make_algorithm(cfg, train_env, nets, dt, demos):
     return BCTrainer(cfg.algo, nets, demos)
 
 
-__all__ = ["CheckpointError", "prepare_demos", "train"]
+__all__ = ["CheckpointError", "is_finished", "prepare_demos", "train"]
