@@ -20,6 +20,7 @@ import argparse
 import datetime
 import json
 import math
+import re
 import shlex
 import sys
 from collections.abc import Callable
@@ -381,15 +382,196 @@ def render(root: Path = ROOT, check: bool = False) -> list[str]:
     return differ
 
 
+# --- numbers in prose -------------------------------------------------------------------------------
+# A number the prose restates from a figure file is rendered from it, in a span:
+#     <!-- fig robustness: cells[policy=gail,condition=ideal].success -->98 %<!-- /fig -->
+# EXPR is a path into the file's "values" (keys, list indices, or [key=value,...] picking the
+# list element with those fields), the difference "A - B" or ratio "A / B" of two paths, or
+# a range "A to B" (rendered "a–b"); the span's text gives the format: its decimals, its
+# unit (a "%" or "points" value is a fraction, shown times 100) and a "−" sign. Every other
+# figure-like number of the prose (%, s, µm, N) is listed in the file's numbers block with
+# what it is, so that a measured number cannot be typed in unchecked:
+#     <!-- numbers
+#     given (the task's settings): 6 µm | 30 s
+#     paper (the paper's robot figures): > 20 s
+#     -->
+PROSE_FILES = ("README.md", "docs/*.md")
+SPAN = re.compile(r"<!-- fig (?P<name>[\w-]+): (?P<expr>.+?) -->(?P<text>.*?)<!-- /fig -->", re.S)
+NUMBERS_BLOCK = re.compile(r"<!-- numbers\n(?P<body>.*?)-->", re.S)
+#: a figure-like number: an optional comparator or sign, a number or range, a unit
+FIGURE_LIKE = re.compile(r"(?<![\w.])(?:[-−+±≈~<>≤≥]\s?)?\d+(?:\.\d+)?(?:\s?[–-]\s?\d+(?:\.\d+)?)?"
+                         r"\s?(?:%|µm|N·m|N|s)(?![\w/])")
+_SELECT = re.compile(r"^(?P<key>[^\[\]]*)(?:\[(?P<select>[^\]]+)\])?$")
+
+
+def lookup(values, path: str):
+    """The value at ``path`` in a figure's ``values`` (see :data:`SPAN`); a ``KeyError``
+    naming the segment that is not there."""
+    node = values
+    for segment in path.split("."):
+        match = _SELECT.match(segment)
+        if match is None:
+            raise KeyError(f"{path}: {segment!r} is not a key or key[selector]")
+        key, select = match["key"], match["select"]
+        if key:
+            if isinstance(node, list) and key.isdigit():
+                node = node[int(key)]
+            elif isinstance(node, dict) and key in node:
+                node = node[key]
+            else:
+                raise KeyError(f"{path}: no {key!r}")
+        if select is not None:
+            if select.isdigit():
+                node = node[int(select)]
+                continue
+            wanted = dict(part.split("=", 1) for part in select.split(","))
+            found = [item for item in node if isinstance(item, dict)
+                     and all(str(item.get(k)) == v for k, v in wanted.items())]
+            if len(found) != 1:
+                raise KeyError(f"{path}: {len(found)} elements match [{select}], expected 1")
+            node = found[0]
+    return node
+
+
+def _evaluate(values, expr: str):
+    for op in (" - ", " / "):
+        if op in expr:
+            a, b = (_evaluate(values, part) for part in expr.split(op, 1))
+            return a - b if op == " - " else a / b
+    return lookup(values, expr.strip())
+
+
+_NUMBER = re.compile(r"[−-]?\d+(?:\.(\d+))?")
+
+
+def format_like(text: str, values: list) -> str:
+    """``values`` written as ``text`` writes its numbers: the same decimals, the same text
+    around them, times 100 where the unit is ``%`` or ``points``, ``−`` where ``text`` uses it."""
+    numbers = list(_NUMBER.finditer(text))
+    if len(numbers) != len(values):
+        raise ValueError(f"{text!r} holds {len(numbers)} numbers, the expression gives {len(values)}")
+    scale = 100.0 if re.search(r"%|points", text) else 1.0
+    out, end = "", 0
+    for match, value in zip(numbers, values):
+        digits = len(match.group(1) or "")
+        number = f"{value * scale:.{digits}f}"
+        if number.startswith("-"):
+            number = ("−" if "−" in text else "-") + number[1:]
+        out += text[end:match.start()] + number
+        end = match.end()
+    return out + text[end:]
+
+
+def render_span(figure: Optional[dict], name: str, expr: str, text: str) -> str:
+    """The span's text as its figure file gives it (see :data:`SPAN`)."""
+    if figure is None:
+        raise KeyError(f"no figure file docs/figures/{name}.json")
+    parts = [part.strip() for part in expr.split(" to ")]
+    values = [_evaluate(figure["values"], part) for part in parts]
+    if len(values) == 1 and isinstance(values[0], str):
+        return values[0]
+    if any(v is None for v in values):
+        raise ValueError(f"{expr} is null in the figure file (no successes)")
+    return format_like(text, values)
+
+
+def render_spans(text: str, root: Path = ROOT, where: str = "") -> tuple[str, list[str]]:
+    """``text`` with every span rendered from its figure file, and the problems
+    (``"where: span ...: typed X, the figure gives Y"``, or why it cannot be rendered)."""
+    problems, figures_cache = [], {}
+
+    def one(match):
+        name, expr, typed = match["name"], match["expr"], match["text"]
+        if name not in figures_cache:
+            figures_cache[name] = load(name, root)
+        try:
+            wanted = render_span(figures_cache[name], name, expr, typed)
+        except (KeyError, ValueError, TypeError, IndexError, ZeroDivisionError) as exc:
+            problems.append(f"{where}: span {name}: {expr}: cannot be rendered ({exc})")
+            return match.group(0)
+        if wanted != typed:
+            problems.append(f"{where}: span {name}: {expr}: typed {typed!r}, the figure file gives "
+                            f"{wanted!r}")
+        return match.group(0).replace(f"-->{typed}<!--", f"-->{wanted}<!--")
+
+    return SPAN.sub(one, text), problems
+
+
+def _tokens(text: str) -> list[str]:
+    return [" ".join(m.group(0).split()) for m in FIGURE_LIKE.finditer(text)]
+
+
+def listed_numbers(text: str) -> dict[str, str]:
+    """The file's numbers block: ``{number: kind (why)}``."""
+    listed = {}
+    for block in NUMBERS_BLOCK.finditer(text):
+        for line in block["body"].splitlines():
+            if ":" not in line:
+                continue
+            kind, numbers = line.split(":", 1)
+            for number in numbers.split("|"):
+                if number.strip():
+                    listed[" ".join(number.split())] = kind.strip()
+    return listed
+
+
+def prose(text: str) -> str:
+    """``text`` without what is not prose: generated blocks, spans, code, HTML comments."""
+    text = re.sub(r"<!-- figures:(\S+): begin -->.*?<!-- figures:\1: end -->", "", text, flags=re.S)
+    text = SPAN.sub("", text)
+    text = re.sub(r"<!--.*?-->", "", text, flags=re.S)
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    return re.sub(r"`[^`\n]*`", "", text)
+
+
+def prose_problems(path: Path, root: Path = ROOT) -> list[str]:
+    """What is wrong with the numbers of one README or docs file: a span that differs from
+    its figure file, a figure-like number neither in a span nor in the numbers block, a
+    listed number the prose no longer has."""
+    text, rel = path.read_text(), path.relative_to(root).as_posix()
+    _, problems = render_spans(text, root, rel)
+    listed, body = listed_numbers(text), prose(text)
+    seen = set()
+    for number in _tokens(body):
+        seen.add(number)
+        if number not in listed:
+            problems.append(f"{rel}: {number!r} is neither rendered from a figure file (<!-- fig ... -->) "
+                            "nor listed in its <!-- numbers --> block")
+    problems += [f"{rel}: {number!r} is listed in its <!-- numbers --> block ({kind}) but not in its prose"
+                 for number, kind in listed.items() if number not in seen]
+    return list(dict.fromkeys(problems))
+
+
+def prose_files(root: Path = ROOT) -> list[Path]:
+    return sorted(p for pattern in PROSE_FILES for p in Path(root).glob(pattern))
+
+
+def render_prose(root: Path = ROOT, check: bool = False) -> list[str]:
+    """Render every span of the README and docs (``check``: only compare); the problems of
+    every file (:func:`prose_problems`, as they stand after rendering)."""
+    problems = []
+    for path in prose_files(root):
+        text = path.read_text()
+        rendered, _ = render_spans(text, root, path.relative_to(root).as_posix())
+        if not check and rendered != text:
+            path.write_text(rendered)
+        problems += prose_problems(path, root)
+    return problems
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--check", action="store_true", help="compare only; exit 1 if a block differs")
     args = parser.parse_args()
     differ = render(check=args.check)
+    problems = render_prose(check=args.check)
     if args.check and differ:
         print("these blocks differ from what their figure files render to (run python "
               "benchmarks/figures.py):\n  " + "\n  ".join(differ), file=sys.stderr)
+    if problems:
+        print("numbers of the prose:\n  " + "\n  ".join(problems), file=sys.stderr)
+    if (args.check and differ) or problems:
         sys.exit(1)
     print("rendered: " + (", ".join(differ) if differ else "nothing changed"))
 

@@ -107,3 +107,60 @@ def test_the_command_a_figure_names_leaves_out_the_reporting_flags(figures):
         "python benchmarks/robustness.py --episodes 100 --jobs 2"
     assert figures.command_line("x.py", ["--note", "two words"], drop=()) == \
         "python benchmarks/x.py --note 'two words'"
+
+
+# --- numbers in prose ---------------------------------------------------------------------------
+def test_every_number_in_the_prose_is_rendered_from_its_figure_or_listed(figures):
+    """README and docs: a figure-like number (%, s, µm, N) restating a figure is a span
+    rendered from its figure file; every other one is listed, with what it is, in the file's
+    numbers block."""
+    problems = figures.render_prose(ROOT, check=True)
+    assert not problems, "\n".join(problems)
+
+
+def _doc(tree, text):
+    path = tree / "docs" / "note.md"
+    path.write_text(text)
+    return path
+
+
+NOT_LISTED = ("is neither rendered from a figure file (<!-- fig ... -->) nor listed in its <!-- numbers --> "
+              "block")
+
+
+def test_a_restated_number_that_differs_from_its_figure_fails_until_rendered(figures, tree):
+    env = {**environment(), "dirty": False}
+    figures.write("headline", _headline(success=0.95, time=12.3), "python benchmarks/sample_efficiency.py",
+                  [env], root=tree)
+    span = "<!-- fig headline: algos.gail[step=20].success.0 -->{}<!-- /fig -->"
+    path = _doc(tree, f"GAIL reaches {span.format('95 %')} after 20 episodes.\n")
+    assert figures.prose_problems(path, tree) == []
+    path.write_text(path.read_text().replace("-->95 %<", "-->98 %<"))
+    assert figures.prose_problems(path, tree) == [
+        "docs/note.md: span headline: algos.gail[step=20].success.0: typed '98 %', the figure file gives "
+        "'95 %'"]
+    figures.render_prose(tree)
+    assert path.read_text() == f"GAIL reaches {span.format('95 %')} after 20 episodes.\n"
+    # a difference, a range and the decimals typed render; a path that is not there fails
+    row = "algos.gail[step=20]"
+    seeds = f"{row}.success_range.0 to {row}.success_range.1"
+    path = _doc(tree, f"<!-- fig headline: {row}.success_range.1 - {row}.success.0 -->5 points<!-- /fig --> "
+                      f"above the mean; seeds <!-- fig headline: {seeds} -->90–100 %<!-- /fig -->, "
+                      f"<!-- fig headline: {row}.time.0 -->12.30 s<!-- /fig -->; "
+                      "<!-- fig headline: algos.bc[step=0].time.0 -->9 s<!-- /fig -->\n")
+    (problem,) = figures.prose_problems(path, tree)
+    assert problem.startswith("docs/note.md: span headline: algos.bc[step=0].time.0: cannot be rendered")
+
+
+def test_an_unlisted_figure_like_number_in_prose_fails(figures, tree):
+    path = _doc(tree, "The peg goes in within 11.9 s at 6 µm (`env.clearance_um=6`, not prose).\n\n"
+                      "<!-- numbers\ngiven (the task's clearance): 6 µm\n-->\n")
+    assert figures.prose_problems(path, tree) == [f"docs/note.md: '11.9 s' {NOT_LISTED}"]
+    path.write_text("At 6 µm.\n\n<!-- numbers\ngiven (the task's clearance): 6 µm | ≥ 95 %\n-->\n")
+    (problem,) = figures.prose_problems(path, tree)
+    assert problem == "docs/note.md: '≥ 95 %' is listed in its <!-- numbers --> block (given (the task's " \
+                      "clearance)) but not in its prose"
+    # a target is not a figure: '95 %' alone is another number than the listed '≥ 95 %'
+    path.write_text("At 6 µm, 95 % against the ≥ 95 % target.\n\n<!-- numbers\ngiven (the task): 6 µm\n"
+                    "target (the goal): ≥ 95 %\n-->\n")
+    assert figures.prose_problems(path, tree) == [f"docs/note.md: '95 %' {NOT_LISTED}"]
