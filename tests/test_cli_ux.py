@@ -72,6 +72,12 @@ def test_every_preset_composes_with_every_algo_and_env(preset, algo, env):
     (["env.num_envs=-3"], "env.num_envs=-3 is invalid"),
     (["env=hardware", "env.task.start.height_mm=500", "env.task.start.xy_range_mm=200"],
      "env.task.start.xy_range_mm=200.0 is invalid: expected <= safety.workspace_xy_mm=5 mm"),
+    (["env.task.start.xy_range_mm=1e6"], "env.task.start.xy_range_mm=1000000.0 is invalid: expected in "
+                                         "[0, 16.003] mm (every start holds the peg over the simulated"),
+    (["env.robot.latency_periods=100000"], "env.robot.latency_periods=100000 is invalid: expected an integer "
+                                           "in 0..2999 control periods (fewer than the episode's 3000"),
+    (["experiment=smoke", "env.randomize.latency_periods=[0,250]"],
+     "env.randomize.latency_periods=[0, 250] is invalid: expected [low, high] with high <= 249 control"),
 ])
 def test_a_bad_key_or_value_is_one_line_before_torch_and_leaves_no_run_dir(tmp_path, args, expected):
     out = run_command("peg-train", args, tmp_path, check_torch=True)

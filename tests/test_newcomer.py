@@ -28,18 +28,20 @@ def headless_env():
     return env
 
 
-def peg(entry, args, cwd):
+def peg(entry, args, cwd, **env):
     code = f"import sys\nfrom peg_torchrl.cli import {entry}\nsys.exit({entry}())"
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=cwd,
-                          env=headless_env(), timeout=600)
+                          env={**headless_env(), **env}, timeout=600)
 
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     """``peg-train experiment=smoke`` in a fresh directory of a headless machine (no
-    DISPLAY, no MUJOCO_GL), output piped (not a terminal)."""
+    DISPLAY, no MUJOCO_GL), output piped (not a terminal), with no matplotlib font cache
+    yet (a fresh machine: matplotlib builds it, and logs that it did, on its first plot)."""
     cwd = tmp_path_factory.mktemp("newcomer")
-    out = peg("train_main", ["experiment=smoke"], cwd)
+    out = peg("train_main", ["experiment=smoke"], cwd, MPLCONFIGDIR=str(cwd / "mplconfig"))
+    assert (cwd / "mplconfig").is_dir()  # the font cache was built in this run
     assert out.returncode == 0, out.stderr[-3000:]
     return cwd, out
 
@@ -49,7 +51,35 @@ def test_a_headless_smoke_run_prints_only_its_own_lines(smoke):
     lines = [line for line in (out.stdout + out.stderr).splitlines() if line.strip()]
     noise = [line for line in lines if not line.startswith(OWN_LINES)]
     assert not noise, noise
+    assert "matplotlib" not in out.stdout + out.stderr  # its font cache note on a fresh machine
     assert not (cwd / "MUJOCO_LOG.TXT").exists()
+
+
+def test_job_logging_keeps_library_info_lines_out_and_the_projects_in(tmp_path):
+    """The commands' job logging (conf/hydra/job_logging/peg.yaml), applied in a process of
+    its own: a library's INFO line (matplotlib's font cache note) is neither printed nor
+    written to the log file; its warnings and the project's own INFO lines (the robot
+    link's) are."""
+    from peg_torchrl import conf
+
+    config = Path(conf.__file__).parent / "hydra" / "job_logging" / "peg.yaml"
+    log = tmp_path / "cli.log"
+    code = f"""
+import logging, logging.config, yaml
+config = yaml.safe_load(open({str(config)!r}))
+config["handlers"]["file"]["filename"] = {str(log)!r}
+logging.config.dictConfig(config)
+logging.getLogger("matplotlib.font_manager").info("generated new fontManager")
+logging.getLogger("torchrl").info("a library's note")
+logging.getLogger("matplotlib").warning("a library's warning")
+logging.getLogger("peg_torchrl.hardware.link").info("link: connected")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stderr == "", out.stderr
+    for text in (out.stdout, log.read_text()):
+        assert "fontManager" not in text and "a library's note" not in text
+        assert "[matplotlib][WARNING] - a library's warning" in text
+        assert "[peg_torchrl.hardware.link][INFO] - link: connected" in text
 
 
 def test_progress_shows_without_a_terminal(smoke):

@@ -93,8 +93,10 @@ class RobotModelConfig:
     ranges) is the ideal cell of the simulated task. Stds are of a normal distribution.
 
     Controller and link: ``latency_periods`` control periods between a command and its
-    application; ``late_probability`` that a command is one period late (link jitter);
-    ``wrench_lag_s`` the time constant of the applied wrench's first-order lag.
+    application (at most the episode's control steps less one, 2999 for 30 s at 10 ms: the
+    task refuses a latency at which no command is applied); ``late_probability`` that a
+    command is one period late (link jitter); ``wrench_lag_s`` the time constant of the
+    applied wrench's first-order lag.
     F/T sensor: ``force_noise_n``/``torque_noise_nm`` white noise per reading;
     ``force_bias_n``/``torque_bias_nm`` a bias per episode; ``force_drift_n_per_sqrt_s`` /
     ``torque_drift_nm_per_sqrt_s`` a random walk (std after 1 s); ``force_resolution_n`` /

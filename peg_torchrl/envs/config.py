@@ -51,6 +51,23 @@ class GeometryConfig:
     def hole_width_mm(self) -> float:
         return self.peg_width_mm + 1e-3 * self.clearance_um
 
+    @property
+    def block_half_width_mm(self) -> float:
+        """Half the width of the simulated block the hole is cut in, mm: the bore, the
+        chamfer and ``block_margin_mm`` beside it (:mod:`peg_torchrl.envs.model`)."""
+        return 0.5 * self.hole_width_mm + self.chamfer_mm + self.block_margin_mm
+
+    @property
+    def max_start_offset_mm(self) -> float:
+        """The largest ``start.xy_range_mm`` of the simulated task, mm (whole micrometres,
+        rounded down): every start, x and y each within the range, holds the upright peg
+        wholly over the block's top face (a round peg's farthest start is a corner, √2 times
+        the range out). Beyond it the model has no surface to land on."""
+        reach = self.block_half_width_mm - 0.5 * self.peg_width_mm
+        if self.hole_shape == "round":
+            reach /= math.sqrt(2.0)
+        return math.floor(1000.0 * reach + 1e-6) / 1000.0
+
 
 @dataclass
 class ContactConfig:
@@ -193,6 +210,12 @@ class EpisodeConfig:
     def __post_init__(self) -> None:
         validate(self, "episode")
 
+    @property
+    def max_steps(self) -> int:
+        """Control steps in the time limit (``time_limit_s / control_timestep_s``, at least 1)."""
+        # 1e-9: 2.5 s / 0.01 s is 250 steps, not 251 for a rounding error in the division
+        return max(1, math.ceil(self.time_limit_s / self.control_timestep_s - 1e-9))
+
 
 class _GroupedConfig:
     """Construction from group mappings and unique field names (``from_overrides``)."""
@@ -295,6 +318,19 @@ class SimTaskConfig(TaskConfig):
             if r is not None:
                 require(r[1] < width_um, name, r, f"[low, high] below {width_um:g} µm (the peg width)")
         c, e = self.contact, self.episode
+        limit = self.geometry.max_start_offset_mm
+        require(self.start.xy_range_mm <= limit, "start.xy_range_mm", self.start.xy_range_mm,
+                f"in [0, {limit:g}] mm (every start holds the peg over the simulated block's top face, "
+                f"geometry.block_margin_mm={self.geometry.block_margin_mm:g} mm beyond the chamfer)")
+        latest = e.max_steps - 1  # a command is applied within its episode
+        require(self.robot.latency_periods <= latest, "robot.latency_periods", self.robot.latency_periods,
+                f"an integer in 0..{latest} control periods (fewer than the episode's {e.max_steps}, "
+                "episode.time_limit_s / episode.control_timestep_s: a later command is never applied)")
+        ranged = self.randomize.latency_periods
+        if ranged is not None:
+            require(ranged[1] <= latest, "randomize.latency_periods", ranged,
+                    f"[low, high] with high <= {latest} control periods (fewer than the episode's "
+                    f"{e.max_steps}: a later command is never applied)")
         steps = e.control_timestep_s / c.timestep_s
         require(abs(steps - round(steps)) < 1e-6, "contact.timestep_s", c.timestep_s,
                 f"a divisor of episode.control_timestep_s={e.control_timestep_s} (e.g. 0.00025, 0.000125)")

@@ -21,7 +21,6 @@ It imports numpy but neither torch nor MuJoCo: the controller emulator uses it t
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
 from typing import Optional
 
@@ -49,8 +48,7 @@ class EpisodeRules:
         e = config.episode
         self.dt = e.control_timestep_s
         self.time_limit_s = e.time_limit_s
-        # 1e-9: 2.5 s / 0.01 s is 250 steps, not 251 for a rounding error in the division
-        self.max_steps = max(1, math.ceil(e.time_limit_s / e.control_timestep_s - 1e-9))
+        self.max_steps = e.max_steps
         self.success_depth_mm = config.geometry.hole_depth_mm - e.success_tolerance_mm
         self.max_penetration_um = e.max_penetration_um
         self.step_reward = -e.time_cost_per_s * e.control_timestep_s

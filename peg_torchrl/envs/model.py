@@ -106,7 +106,7 @@ def _add_square_hole(body, config: SimTaskConfig) -> None:
     g = config.geometry
     hw = 0.5 * g.hole_width_mm          # half width of the bore
     ch = g.chamfer_mm
-    outer = hw + ch + g.block_margin_mm  # half width of the block
+    outer = g.block_half_width_mm       # half width of the block: hw + ch + block_margin_mm
     depth = g.hole_depth_mm
     bore_top = -ch                       # walls end where the chamfer starts
     wall_h = 0.5 * (depth + bore_top)    # half height of the bore walls
@@ -192,7 +192,7 @@ def _add_round_hole(body, config: SimTaskConfig) -> None:
                      size=[thick * MM, (r + ch + 2 * thick) * math.tan(math.pi / n) * 1.02 * MM,
                            0.5 * ch * MM],
                      euler=[0, 0, a])
-    outer = r + ch + 2 * thick
+    outer = g.block_half_width_mm  # r + ch + 2 * thick
     body.add("geom", name=f"{HOLE_PREFIX}bottom", type="box", material="block",
              pos=[0, 0, (-depth - 2.5) * MM], size=[outer * MM, outer * MM, 2.5 * MM])
 

@@ -1,7 +1,9 @@
 # @package hydra.job_logging
 # Hydra's default job logging (console and <run dir>/<command>.log), with the libraries'
-# start-up INFO lines (absl's MuJoCo and OpenGL backend notes, PyOpenGL's) kept out:
-# a command prints its own lines only. Their warnings still show.
+# INFO lines (absl's MuJoCo and OpenGL backend notes, PyOpenGL's, matplotlib's "generated
+# new fontManager" on a fresh machine, ...) kept out: the root logger passes warnings and
+# errors, the project's own loggers (peg_torchrl.*: the robot link, the emulator) INFO too.
+# A command prints its own lines only; every library's warnings still show.
 version: 1
 formatters:
   simple:
@@ -16,11 +18,9 @@ handlers:
     formatter: simple
     filename: ${hydra.runtime.output_dir}/${hydra.job.name}.log
 root:
-  level: INFO
+  level: WARNING
   handlers: [console, file]
 loggers:
-  absl:
-    level: WARNING
-  OpenGL:
-    level: WARNING
+  peg_torchrl:
+    level: INFO
 disable_existing_loggers: false
