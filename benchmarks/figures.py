@@ -528,6 +528,7 @@ def prose_problems(path: Path, root: Path = ROOT) -> list[str]:
     """What is wrong with the numbers of one README or docs file: a span that differs from
     its figure file, a figure-like number neither in a span nor in the numbers block, a
     listed number the prose no longer has."""
+    path, root = Path(path).resolve(), Path(root).resolve()
     text, rel = path.read_text(), path.relative_to(root).as_posix()
     _, problems = render_spans(text, root, rel)
     listed, body = listed_numbers(text), prose(text)
