@@ -26,7 +26,7 @@ from peg_torchrl.envs.cell import (
     uniforms,
 )
 from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
-from peg_torchrl.envs.contract import RAW_KEYS, seeded_rng
+from peg_torchrl.envs.contract import RAW_KEYS, EpisodeRules, seeded_rng
 from peg_torchrl.envs.model import CLEARANCE_FIELDS, build_mjcf
 from peg_torchrl.envs.simulations import OBS_COLUMNS, PegInHoleSimulations
 from peg_torchrl.envs.task import load
@@ -210,18 +210,16 @@ def test_the_dm_control_task_and_the_batch_agree_bit_for_bit_with_the_cell():
 
 
 def emulated_episode(port, seed=3):
-    from peg_torchrl.envs.hardware import make_hardware_env
+    """An env=hardware episode of a noisy expert and every exchange of it (the packets' numbers)."""
+    from test_controller_c import recorded_episode
 
-    env = make_hardware_env(seed, host="127.0.0.1", port=port, task=TaskConfig.from_overrides(**TASK),
-                            link=dict(realtime=False, watchdog_periods=100, reply_timeout_s=0.5))
-    try:
-        return env.rollout(300, ScriptedExpert(epsilon=0.3, seed=0).as_module(), break_when_any_done=True)
-    finally:
-        env.close()
+    return recorded_episode(port, seed, TaskConfig.from_overrides(**TASK),
+                            ScriptedExpert(epsilon=0.3, seed=0).as_module())
 
 
-def replayed(td, robot, seed=3, cell_seed=0):
-    """The hardware rollout's actions replayed in the simulation with the emulator's episode key."""
+def replayed(td, robot, seed=3, cell_seed=0) -> np.ndarray:
+    """The hardware rollout's actions replayed in the simulation with the emulator's episode
+    key: its float64 observations after the reset and after each step ``(steps + 1, 21)``."""
     s = sims(robot, seed=seed)
     s.rngs = [seeded_rng(seed)]
     return run(s, td["action"].argmax(-1).numpy().tolist(), cell_keys=[episode_key(cell_seed, 0)])[:, 0]
@@ -232,18 +230,49 @@ CELL = {**dataclasses.asdict(ROBOT_PRESETS["yrc1000"]), "clearance_range_um": [4
 CELL_ARGS = ("robot=yrc1000", "task.robot.clearance_range_um=[45,55]")
 
 
-def assert_same(td, ref):
+def assert_same(td, exchanges, obs):
+    """The emulated episode is the simulation's, bit for bit: the packets' float64 numbers
+    (each reply's pose and measured wrench, at the reset and after each step; each RUN's
+    wrench, which the reply reports as applied, and each step's penetration) equal the
+    simulation's ``obs``, and so do the env's observations at the reset and after each step;
+    each step's reward, done, terminated and truncated are the task's rules on them."""
+    from test_controller_c import assert_bitwise_equal
+
     assert bool(td["next", "terminated"][-1])  # the expert inserted through the cell
-    for key in ("pose", "wrench", "commanded_wrench"):
-        got = torch.cat([td[key][:1], td["next", key]]).numpy()
-        assert np.array_equal(got, ref[:len(got), OBS_COLUMNS[key]].astype(np.float32)), key
+    modes = [m.name for m, *_ in exchanges]
+    assert modes == ["RESET", *["RUN"] * td.shape[0], "HOLD"], modes
+    states = [st for *_, st in exchanges[:-1]]  # the reset's reply, then each RUN's
+    for key in ("pose", "wrench"):
+        got = np.array([getattr(st, key) for st in states], dtype=np.float64)
+        assert_bitwise_equal(got, obs[:, OBS_COLUMNS[key]], f"the replies' {key}")
+    sent = np.array([w for _, w, _, _ in exchanges[1:-1]], dtype=np.float64)
+    assert_bitwise_equal(sent, obs[1:, OBS_COLUMNS["commanded_wrench"]], "the RUN wrenches")
+    applied = np.array([st.applied_wrench for st in states[1:]], dtype=np.float64)
+    assert_bitwise_equal(applied, sent, "the replies' applied wrench")
+    penetration = np.array([st.penetration_um for st in states[1:]], dtype=np.float64)
+    assert_bitwise_equal(penetration, obs[1:, OBS_COLUMNS["penetration_um"].start], "the penetration")
+    for key, columns in OBS_COLUMNS.items():  # the env's observations: float32 by the specs
+        got = torch.cat([td[key][:1], td["next", key]]).numpy().reshape(len(obs), -1)
+        assert_bitwise_equal(got, obs[:, columns].astype(np.float32).reshape(len(obs), -1), key)
+    # Reward and flags: the env judges success on the depth the controller reports (all a PC
+    # has), the simulation on the true depth (docs/robustness.md), so with the hole
+    # estimate's error the two may end on different steps. Expected: the task's rules
+    # applied to the simulated readings.
+    rules = EpisodeRules(TaskConfig.from_overrides(**TASK))
+    failed = rules.failed(obs[1:, OBS_COLUMNS["physics_error"].start] > 0)
+    success = rules.succeeded(obs[1:, OBS_COLUMNS["depth"].start], failed)
+    expected = dict(zip(("terminated", "truncated"), rules.end(np.arange(1, len(obs)), success, failed)),
+                    reward=rules.reward(success).astype(np.float32))
+    expected["done"] = expected["terminated"] | expected["truncated"]
+    for key in ("reward", "done", "terminated", "truncated"):
+        assert_bitwise_equal(td["next", key].numpy()[:, 0], expected[key], key)
 
 
 def test_the_python_emulator_is_the_simulated_cell():
     config = SimTaskConfig.from_overrides(**TASK, robot=CELL)
     with RobotEmulator(config, EmulatorConfig(port=0, watchdog_periods=100)) as emu:
-        td = emulated_episode(emu.address[1])
-    assert_same(td, replayed(td, CELL))
+        td, exchanges = emulated_episode(emu.address[1])
+    assert_same(td, exchanges, replayed(td, CELL))
 
 
 @pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
@@ -254,8 +283,8 @@ def test_the_compiled_controller_is_the_simulated_cell():
     overrides = ("clearance_um=50", "task.geometry.hole_depth_mm=3", "task.episode.time_limit_s=2.5",
                  "watchdog_periods=100", "backend=c", *CELL_ARGS)
     with emulator_process(*overrides) as peer:
-        td = emulated_episode(peer.port)
-    assert_same(td, replayed(td, CELL))
+        td, exchanges = emulated_episode(peer.port)
+    assert_same(td, exchanges, replayed(td, CELL))
 
 
 # --- data and bad input -------------------------------------------------------------------------

@@ -6,6 +6,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 from test_hardware_protocol import GOLDEN_RUN, GOLDEN_STATE, RUN
 
@@ -67,6 +68,68 @@ def episode(port, link=None, seed=0):
         env.close()
 
 
+def recorded_episode(port, seed=0, task=None, policy=None):
+    """An env=hardware episode in lock-step and every exchange of it: ``(mode, wrench sent,
+    start pose sent, the State answered)``, the numbers as the packets carried them."""
+    from peg_torchrl.envs import ScriptedExpert
+    from peg_torchrl.envs.hardware import make_hardware_env
+    from peg_torchrl.robot.protocol import ZERO6, Mode
+
+    env = make_hardware_env(seed, host="127.0.0.1", port=port, task=task or task_config(), link=LOOSE)
+    link, exchanges = env.base_env.link, []
+    send = link.exchange
+
+    def exchange(mode, wrench=ZERO6, start_pose=ZERO6):
+        st = send(mode, wrench, start_pose)
+        exchanges.append((Mode(mode), tuple(map(float, wrench)), tuple(map(float, start_pose)), st))
+        return st
+
+    link.exchange = exchange
+    try:
+        td = env.rollout(300, policy or ScriptedExpert(seed=seed).as_module(), break_when_any_done=True)
+    finally:
+        env.close()
+    return td, exchanges
+
+
+def exchange_floats(exchanges) -> np.ndarray:
+    """``(n, 31)`` float64: each exchange's command wrench (N, N·m) and start pose (mm, deg),
+    then its reply's pose, measured wrench, applied wrench and ``penetration_um``."""
+    return np.array([[*w, *p, *st.pose, *st.wrench, *st.applied_wrench, st.penetration_um]
+                     for _, w, p, st in exchanges], dtype=np.float64).reshape(-1, 31)
+
+
+def exchange_ints(exchanges) -> np.ndarray:
+    """``(n, 6)`` int64: each exchange's mode, then what its reply says of the controller:
+    state, status flags, detail, control period (µs) and time since RESET (ns). Clocks,
+    sequence and session numbers are the link's, not the controller's physics: left out."""
+    return np.array([[m, st.state, st.status, st.detail, st.period_us, st.time_ns]
+                     for m, _, _, st in exchanges], dtype=np.int64).reshape(-1, 6)
+
+
+def assert_bitwise_equal(got: np.ndarray, expected: np.ndarray, what: str) -> None:
+    """``got`` and ``expected`` hold the same bits (float64: -0.0 is not 0.0, NaN is NaN);
+    a failure names the first element that differs."""
+    got, expected = np.ascontiguousarray(got), np.ascontiguousarray(expected)
+    assert got.dtype == expected.dtype and got.shape == expected.shape, (what, got.shape, expected.shape)
+    bits = f"u{got.itemsize}"  # each element as an unsigned integer of its size
+    differ = np.argwhere(got.view(bits) != expected.view(bits))
+    if differ.size:
+        at = tuple(int(i) for i in differ[0])
+        raise AssertionError(f"{what}: {len(differ)} elements differ, the first at {at}: {got[at]!r} "
+                             f"instead of {expected[at]!r}")
+
+
+def assert_same_rollouts(got, expected) -> None:
+    """Every output of two rollouts the same bits: the reset observation and, per step, the
+    observation (pose, wrench, depth, commanded wrench, penetration, physics error),
+    reward, done, terminated and truncated, and the transforms' outputs."""
+    keys = sorted(got.keys(True, True), key=str)
+    assert keys == sorted(expected.keys(True, True), key=str) and got.shape == expected.shape
+    for key in keys:
+        assert_bitwise_equal(got[key].numpy(), expected[key].numpy(), str(key))
+
+
 def cut_mid_episode(env, proxy):
     """Five steps of the scripted expert, then the link cut at the proxy: the PC loses it,
     and the controller's watchdog has 100 ms to hold."""
@@ -88,20 +151,24 @@ def cut_mid_episode(env, proxy):
 
 @needs_toolchain
 def test_the_compiled_controller_gives_the_python_emulators_trajectory():
-    """The same seed through env=hardware against both: the same poses and wrenches, bit
-    for bit (the same model, placed and stepped the same way), within the spec's
-    quantisation a fortiori."""
+    """The same seed through env=hardware against both, bit for bit (the same model, placed
+    and stepped the same way, the pose's angles converted with the same roundings): every
+    packet's float64 numbers (the commands' wrenches and start poses; the replies' poses,
+    measured and applied wrenches and penetration) and its state and flags, and every
+    output of the env (the reset observation; each step's observation, reward and flags)."""
     from realtime_peers import counters, emulator_process
 
     runs = {}
     for backend in ("python", "c"):
         with emulator_process(*EMULATOR_TASK, "watchdog_periods=100", f"backend={backend}") as peer:
-            runs[backend] = episode(peer.port)
-        assert counters(peer.stdout)["run"] == runs[backend].shape[0]
-    py, c = runs["python"], runs["c"]
-    assert py.shape == c.shape and bool(c["next", "terminated"][-1])
-    for key in ("pose", "wrench", "commanded_wrench"):
-        assert (py["next", key] == c["next", key]).all(), key
+            runs[backend] = recorded_episode(peer.port)
+        assert counters(peer.stdout)["run"] == runs[backend][0].shape[0]
+    (py, py_exchanges), (c, c_exchanges) = runs["python"], runs["c"]
+    assert bool(c["next", "terminated"][-1])
+    assert [m.name for m, *_ in c_exchanges] == ["RESET", *["RUN"] * c.shape[0], "HOLD"]
+    assert_bitwise_equal(exchange_floats(c_exchanges), exchange_floats(py_exchanges), "packet floats")
+    assert_bitwise_equal(exchange_ints(c_exchanges), exchange_ints(py_exchanges), "packet states")
+    assert_same_rollouts(c, py)
 
 
 @needs_toolchain

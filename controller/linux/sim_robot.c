@@ -60,14 +60,16 @@ static void read_warnings(const sim_robot *r, int out[3])
     out[2] = r->d->warning[mjWARN_BADQVEL].number;
 }
 
-/* Roll, pitch, yaw (R = Rz Ry Rx), degrees, of a row-major rotation matrix, as the Python rpy_deg. */
+/* Roll, pitch, yaw (R = Rz Ry Rx), degrees, of a row-major rotation matrix, as the Python rpy_deg:
+ * each angle times the one constant 180/pi, as math.degrees rounds it (x * 180 / pi rounds twice
+ * and differs from it in the last bit for about a quarter of the angles). */
 static void rpy_deg(const mjtNum *r, double out[3])
 {
     double s = -r[6];
     s = s > 1.0 ? 1.0 : (s < -1.0 ? -1.0 : s);
-    out[0] = atan2(r[7], r[8]) * 180.0 / PI;
-    out[1] = asin(s) * 180.0 / PI;
-    out[2] = atan2(r[3], r[0]) * 180.0 / PI;
+    out[0] = atan2(r[7], r[8]) * (180.0 / PI);
+    out[1] = asin(s) * (180.0 / PI);
+    out[2] = atan2(r[3], r[0]) * (180.0 / PI);
 }
 
 static void robot_pose(const sim_robot *r, double pose[6])
@@ -126,7 +128,7 @@ void robot_place(sim_robot *r, const double commanded[6])
     r->episodes++;
     for (i = 0; i < 3; i++) {
         q[i] = pose[i] * 1e-3;
-        q[3 + i] = pose[3 + i] * PI / 180.0;
+        q[3 + i] = pose[3 + i] * (PI / 180.0); /* as numpy.radians rounds it */
     }
     /* as dm_control's reset_context around the task's start_episode: reset, a forward pass
      * without actuation, the placement, and another forward pass without actuation */
