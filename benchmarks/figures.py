@@ -506,13 +506,17 @@ def listed_numbers(text: str) -> dict[str, str]:
     listed = {}
     for block in NUMBERS_BLOCK.finditer(text):
         for line in block["body"].splitlines():
-            if ":" not in line:
+            match = _LISTED.match(line)
+            if match is None:
                 continue
-            kind, numbers = line.split(":", 1)
-            for number in numbers.split("|"):
+            for number in match["numbers"].split("|"):
                 if number.strip():
-                    listed[" ".join(number.split())] = kind.strip()
+                    listed[" ".join(number.split())] = match["kind"].strip()
     return listed
+
+
+#: a line of the numbers block: ``kind (what they are, may hold colons): a | b``
+_LISTED = re.compile(r"^\s*(?P<kind>[\w-]+\s*(?:\(.*\))?)\s*:(?P<numbers>.*)$")
 
 
 def prose(text: str) -> str:
