@@ -385,10 +385,11 @@ def render(root: Path = ROOT, check: bool = False) -> list[str]:
 # --- numbers in prose -------------------------------------------------------------------------------
 # A number the prose restates from a figure file is rendered from it, in a span:
 #     <!-- fig robustness: cells[policy=gail,condition=ideal].success -->98 %<!-- /fig -->
-# EXPR is a path into the file's "values" (keys, list indices, or [key=value,...] picking the
-# list element with those fields), the difference "A - B" or ratio "A / B" of two paths, or
-# a range "A to B" (rendered "a–b"); the span's text gives the format: its decimals, its
-# unit (a "%" or "points" value is a fraction, shown times 100) and a "−" sign. Every other
+# EXPR is a path into the file's "values" (keys, list indices, [key=value,...] picking the
+# list element with those fields, or [a key] holding dots, spaces or operators), paths joined
+# by " + ", " - " and " / " (left to right), or a range "A to B" of two such (rendered
+# "a–b"); the span's text gives the format: its decimals, its unit (a "%" or "points" value
+# is a fraction, shown times 100) and a "−" sign. Every other
 # figure-like number of the prose (%, s, µm, N) is listed in the file's numbers block with
 # what it is, so that a measured number cannot be typed in unchecked:
 #     <!-- numbers
@@ -408,7 +409,7 @@ def lookup(values, path: str):
     """The value at ``path`` in a figure's ``values`` (see :data:`SPAN`); a ``KeyError``
     naming the segment that is not there."""
     node = values
-    for segment in path.split("."):
+    for segment in _OUTSIDE_BRACKETS_DOT.split(path):
         match = _SELECT.match(segment)
         if match is None:
             raise KeyError(f"{path}: {segment!r} is not a key or key[selector]")
@@ -424,6 +425,11 @@ def lookup(values, path: str):
             if select.isdigit():
                 node = node[int(select)]
                 continue
+            if "=" not in select:  # [a key with dots or operators in it]
+                if not isinstance(node, dict) or select not in node:
+                    raise KeyError(f"{path}: no {select!r}")
+                node = node[select]
+                continue
             wanted = dict(part.split("=", 1) for part in select.split(","))
             found = [item for item in node if isinstance(item, dict)
                      and all(str(item.get(k)) == v for k, v in wanted.items())]
@@ -433,12 +439,18 @@ def lookup(values, path: str):
     return node
 
 
+_OPERATOR = re.compile(r" ([-+/]) (?![^\[]*\])")
+_OUTSIDE_BRACKETS_DOT = re.compile(r"\.(?![^\[]*\])")
+
+
 def _evaluate(values, expr: str):
-    for op in (" - ", " / "):
-        if op in expr:
-            a, b = (_evaluate(values, part) for part in expr.split(op, 1))
-            return a - b if op == " - " else a / b
-    return lookup(values, expr.strip())
+    """The value of ``expr``: paths joined by `` + ``, `` - `` and `` / ``, left to right."""
+    parts = _OPERATOR.split(expr.strip())
+    value = lookup(values, parts[0])
+    for op, path in zip(parts[1::2], parts[2::2]):
+        other = lookup(values, path)
+        value = value + other if op == "+" else value - other if op == "-" else value / other
+    return value
 
 
 _NUMBER = re.compile(r"[−-]?\d+(?:\.(\d+))?")
@@ -466,7 +478,7 @@ def render_span(figure: Optional[dict], name: str, expr: str, text: str) -> str:
     """The span's text as its figure file gives it (see :data:`SPAN`)."""
     if figure is None:
         raise KeyError(f"no figure file docs/figures/{name}.json")
-    parts = [part.strip() for part in expr.split(" to ")]
+    parts = [part.strip() for part in re.split(r" to (?![^\[]*\])", expr)]
     values = [_evaluate(figure["values"], part) for part in parts]
     if len(values) == 1 and isinstance(values[0], str):
         return values[0]

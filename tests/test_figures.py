@@ -164,3 +164,18 @@ def test_an_unlisted_figure_like_number_in_prose_fails(figures, tree):
     path.write_text("At 6 µm, 95 % against the ≥ 95 % target.\n\n<!-- numbers\ngiven (the task): 6 µm\n"
                     "target (the goal): ≥ 95 %\n-->\n")
     assert figures.prose_problems(path, tree) == [f"docs/note.md: '95 %' {NOT_LISTED}"]
+
+
+def test_a_span_path_picks_elements_by_fields_and_keys_holding_dots_or_operators(figures):
+    values = {"cells": [{"variant": "RCC + stronger wiggle", "mu": 0.06, "success": 0.9},
+                        {"variant": "default", "mu": 0.06, "success": 0.7}],
+              "works_in": {"RCC + stronger wiggle": "μ ≤ 0.08"}}
+    fig = {"values": values}
+    rcc = "cells[variant=RCC + stronger wiggle,mu=0.06].success"
+    default = "cells[variant=default,mu=0.06].success"
+    assert figures.render_span(fig, "f", f"{rcc} - {default}", "3 points") == "20 points"
+    assert figures.render_span(fig, "f", f"{default} to {rcc}", "1–2 %") == "70–90 %"
+    assert figures.render_span(fig, "f", f"{default} + {rcc} / {rcc}", "0.0") == "1.8"  # left to right
+    assert figures.render_span(fig, "f", "works_in[RCC + stronger wiggle]", "μ ≤ 0.1") == "μ ≤ 0.08"
+    with pytest.raises(KeyError, match="2 elements match"):
+        figures.lookup(values, "cells[mu=0.06].success")
