@@ -47,7 +47,8 @@ from peg_torchrl.trainers.logging import (
 )
 
 #: Training episodes PPO on the task reward needs before it inserts (Inoue et al.: >= 100 at
-#: 10 µm; here 92 % after 20 at 6 µm with 5 seeds, docs/results.md): a shorter run says so.
+#: 10 µm; here its held-out success after 20 episodes is docs/results.md's headline table's):
+#: a shorter run says so.
 PPO_EPISODES_TO_LEARN = 20
 
 
