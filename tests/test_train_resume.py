@@ -22,11 +22,14 @@ torch.set_num_threads(1)
 PEG_TRAIN = str(Path(sys.executable).parent / "peg-train")
 
 
-def test_resume_after_sigkill_reaches_the_uninterrupted_weights(tmp_path):
-    overrides = ["experiment=smoke", f"demos.path={tmp_path / 'demos'}", "n_demos=2", "algo.episodes=4",
-                 "algo.discriminator_iters=3", "algo.ppo_epochs=2", "algo.policy_buffer=400",
-                 "algo.bc_warm_start_epochs=1", "eval.episodes=0", "checkpoint.keep=10", "progress=false",
-                 "plots=false"]
+def _trained_and_killed(tmp_path, episodes: int, eval_episodes: int, kill_at: int) -> Path:
+    """A smoke GAIL run of ``episodes`` trained to its end in this process (``uninterrupted``,
+    recording the demos), and the same run as ``peg-train`` SIGKILLed as soon as checkpoint
+    ``kill_at`` exists (``killed``, returned)."""
+    overrides = ["experiment=smoke", f"demos.path={tmp_path / 'demos'}", "n_demos=2",
+                 f"algo.episodes={episodes}", "algo.discriminator_iters=3", "algo.ppo_epochs=2",
+                 "algo.policy_buffer=400", "algo.bc_warm_start_epochs=1", f"eval.episodes={eval_episodes}",
+                 "checkpoint.keep=10", "progress=false", "plots=false"]
     with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
         cfg = compose(config_name="config", overrides=overrides)
     train(cfg, tmp_path / "uninterrupted")  # also records the demos
@@ -35,12 +38,17 @@ def test_resume_after_sigkill_reaches_the_uninterrupted_weights(tmp_path):
     proc = subprocess.Popen([PEG_TRAIN, *overrides, f"hydra.run.dir={killed}"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
     deadline = time.time() + 240
-    while not (killed / "checkpoints" / "ckpt_000002.pt").exists():
+    while not (killed / "checkpoints" / f"ckpt_{kill_at:06d}.pt").exists():  # written atomically (a rename)
         assert proc.poll() is None, proc.communicate()[1].decode()[-3000:]
         assert time.time() < deadline
-        time.sleep(0.02)
+        time.sleep(0.002)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    return killed
+
+
+def test_resume_after_sigkill_reaches_the_uninterrupted_weights(tmp_path):
+    killed = _trained_and_killed(tmp_path, episodes=4, eval_episodes=0, kill_at=2)
     names = [p.name for p in list_checkpoints(killed / "checkpoints")]
     assert "ckpt_000004.pt" not in names and "ckpt_000002.pt" in names, names
 
@@ -67,24 +75,7 @@ def test_a_run_killed_after_its_last_checkpoint_is_finished_by_resume(tmp_path):
     Then, finished, a second ``resume=`` says so and changes nothing."""
     from peg_torchrl.artifacts.policy import read_policy_file
 
-    overrides = ["experiment=smoke", f"demos.path={tmp_path / 'demos'}", "n_demos=2", "algo.episodes=3",
-                 "algo.discriminator_iters=3", "algo.ppo_epochs=2", "algo.policy_buffer=400",
-                 "algo.bc_warm_start_epochs=1", "eval.episodes=4", "checkpoint.keep=10", "progress=false",
-                 "plots=false"]
-    with initialize_config_module(config_module="peg_torchrl.conf", version_base="1.3"):
-        cfg = compose(config_name="config", overrides=overrides)
-    train(cfg, tmp_path / "uninterrupted")  # also records the demos
-
-    killed = tmp_path / "killed"
-    proc = subprocess.Popen([PEG_TRAIN, *overrides, f"hydra.run.dir={killed}"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)
-    deadline = time.time() + 240
-    while not (killed / "checkpoints" / "ckpt_000003.pt").exists():  # written atomically (a rename)
-        assert proc.poll() is None, proc.communicate()[1].decode()[-3000:]
-        assert time.time() < deadline
-        time.sleep(0.002)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    killed = _trained_and_killed(tmp_path, episodes=3, eval_episodes=4, kill_at=3)
     unfinished = ("metrics.json", "policy.pt")
     assert not any((killed / name).exists() for name in unfinished)  # killed before the evaluation ended
 
