@@ -421,9 +421,16 @@ def test_checkpoint_of_another_torch_or_numpy_is_refused_unless_forced(tmp_path,
         load_checkpoint(tmp_path)
     with pytest.warns(UserWarning, match="resuming across a version change"):
         assert torch.equal(load_checkpoint(tmp_path, force=True)["state"]["w"], torch.ones(3))
-    # another code digest alone resumes, with a warning naming the commit it was written by
-    monkeypatch.setattr(checkpoint_module, "environment", lambda: {**recorded, "code": "0" * 16})
-    with pytest.warns(UserWarning, match=f"written by other code \\(commit {recorded['commit'][:12]}"):
+    # written by other code (a file it ran has changed since) it resumes, with a warning
+    # naming the commit it was written by
+    monkeypatch.setattr(checkpoint_module, "environment", environment)
+    path = load_checkpoint(tmp_path)["path"]
+    payload = torch.load(path, weights_only=True)
+    payload["environment"]["code_files"][0] = "000000000000"
+    torch.save(payload, path)
+    files = len(recorded["code_files"])
+    changed = f"{recorded['commit'][:12]}: 1 of the {files} files it ran have changed since"
+    with pytest.warns(UserWarning, match=f"written by other code \\(commit {changed}"):
         load_checkpoint(tmp_path)
 
 
