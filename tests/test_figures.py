@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from conftest import import_benchmark
 
-from peg_torchrl.provenance import code_digest, environment
+from peg_torchrl.provenance import PACKAGES, code_digest, environment, lock_versions
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,7 +56,8 @@ def test_a_typed_number_fails_the_check_until_rendered_again(figures, tree):
 
 def test_a_figure_of_other_code_or_versions_says_so_next_to_the_number(figures, tree):
     now = environment()
-    old = {**now, "code": "0123456789abcdef", "commit": "feedc0ffee" + "0" * 30, "numpy": "1.0.0",
+    locked = {p: v for p, v in lock_versions().items() if p in PACKAGES}  # whatever is installed here
+    old = {**now, **locked, "code": "0123456789abcdef", "commit": "feedc0ffee" + "0" * 30, "numpy": "1.0.0",
            "code_files": ["000000000000", *now["code_files"][1:]]}  # one file it ran has changed since
     figures.write("headline", _headline(), "python benchmarks/sample_efficiency.py", [old], root=tree)
     figures.render(tree)
