@@ -128,8 +128,7 @@ def test_a_second_recorder_into_a_dataset_being_recorded_is_refused_and_seeds_st
     seeds. It is refused in one line naming the dataset and the first, and writes nothing;
     run after the first, it continues the seeds: 0 to 5, each once."""
     demos = tmp_path / "shared"
-    first = _collect(tmp_path, "run0", "n_episodes=2", f"demos.path={demos}")
-    assert first.returncode == 0, first.stderr[-3000:]
+    record_scripted(demos, 2, seed=0, progress=False, clearance_um=50.0, hole_depth_mm=3.0)  # as QUICK
     refused = []
 
     def between_appends(summary):

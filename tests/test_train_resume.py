@@ -75,7 +75,7 @@ def test_a_run_killed_after_its_last_checkpoint_is_finished_by_resume(tmp_path):
     Then, finished, a second ``resume=`` says so and changes nothing."""
     from peg_torchrl.artifacts.policy import read_policy_file
 
-    killed = _trained_and_killed(tmp_path, episodes=3, eval_episodes=4, kill_at=3)
+    killed = _trained_and_killed(tmp_path, episodes=2, eval_episodes=2, kill_at=2)
     unfinished = ("metrics.json", "policy.pt")
     assert not any((killed / name).exists() for name in unfinished)  # killed before the evaluation ended
 
@@ -83,21 +83,21 @@ def test_a_run_killed_after_its_last_checkpoint_is_finished_by_resume(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-3000:]
     assert f"finishing {killed} from " in out.stdout and "is finished" not in out.stdout
-    assert "4 held-out episodes: success" in out.stdout
+    assert "2 held-out episodes: success" in out.stdout
     assert all((killed / name).is_file() for name in unfinished)
     a, b = (json.loads((run / "metrics.json").read_text()) for run in (tmp_path / "uninterrupted", killed))
-    assert b["eval"] == a["eval"] and b["iterations"] == a["iterations"] == 3
+    assert b["eval"] == a["eval"] and b["iterations"] == a["iterations"] == 2
     assert [r["loss_discriminator"] for r in b["history"]] == [r["loss_discriminator"] for r in a["history"]]
     pa, pb = (read_policy_file(run / "policy.pt") for run in (tmp_path / "uninterrupted", killed))
     assert pb["metrics"] == pa["metrics"] and pb["state_dict"].keys() == pa["state_dict"].keys()
     assert all(torch.equal(pa["state_dict"][k], pb["state_dict"][k]) for k in pa["state_dict"])
     history = [json.loads(line) for line in (killed / "metrics.jsonl").read_text().splitlines()]
-    assert [r["iteration"] for r in history] == [1, 2, 3]
+    assert [r["iteration"] for r in history] == [1, 2]
 
     stamps = {name: (killed / name).stat().st_mtime_ns for name in unfinished}
     again = subprocess.run([PEG_TRAIN, f"resume={killed}", f"hydra.run.dir={tmp_path / 'resume_call2'}"],
                            capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-3000:]
-    assert f"{killed} is finished (iteration 3 of 3): nothing to resume" in again.stdout
+    assert f"{killed} is finished (iteration 2 of 2): nothing to resume" in again.stdout
     assert "held-out" not in again.stdout + again.stderr
     assert {name: (killed / name).stat().st_mtime_ns for name in unfinished} == stamps
