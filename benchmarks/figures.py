@@ -323,8 +323,9 @@ def floating_point(root: Path = ROOT) -> str:
 
 
 def measured_in(fig: dict) -> str:
-    """The environments of ``fig``, every key but the core count, for the line under a table."""
-    envs = sorted({", ".join(f"{k} {v}" for k, v in sorted(e.items()) if k != "cores")
+    """The environments of ``fig``, every key but the core count and the files' digests (the
+    code digest stands for them), for the line under a table."""
+    envs = sorted({", ".join(f"{k} {v}" for k, v in sorted(e.items()) if k not in ("cores", "code_files"))
                    for e in fig["environments"]})
     return "Measured in: " + "; ".join(envs)
 
