@@ -54,11 +54,14 @@ RECORDED = {
 
 
 #: The smoke run's final weights (lock's environment, 1 thread) per torch platform
-#: (:func:`peg_torchrl.provenance.torch_platform`): an AMD EPYC with AVX2; an Intel Xeon
-#: with AVX-512, recorded under its CPU name at e4f18f9.
+#: (:func:`peg_torchrl.provenance.torch_platform`): an AMD EPYC with AVX2, and the same CPU
+#: with torch's default kernels (``ATEN_CPU_CAPABILITY=default``: every digest differs);
+#: an Intel Xeon with AVX-512, recorded under its CPU name at e4f18f9.
 NETWORKS = {
     ("x86_64 AuthenticAMD, torch AVX2", 1): {'actor': '0f1351ed7802c3f5', 'critic': '89f80715442b0c77',
                                              'discriminator': '9adb077dc70fa1e4'},
+    ("x86_64 AuthenticAMD, torch DEFAULT", 1): {'actor': '074391dc855a3d29', 'critic': '312f861468c43d9f',
+                                                'discriminator': '3a8879cf7e8791d2'},
     ("x86_64 GenuineIntel, torch AVX512", 1): {'actor': 'ec8dcee086cd5143', 'critic': 'c97aa8aa0a5ac257',
                                                'discriminator': 'ba5f6d456f63538c'},
 }
