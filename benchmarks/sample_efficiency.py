@@ -150,20 +150,18 @@ def measured_in() -> dict:
 
 
 def demos_digest(path) -> Optional[str]:
-    """SHA-256 (16 hex digits) of a demonstration dataset's content (every step's arrays, in
-    key order), not of its path or files; ``None`` when ``path`` holds none yet (the run
-    records it)."""
-    from peg_torchrl.data import read_demos
+    """SHA-256 (16 hex digits) of a demonstration dataset's content: the checksums of its step
+    fields that each append writes into ``meta.json`` (``steps_sha256``, computed again for a
+    dataset written before them), not its path; ``None`` when ``path`` holds none yet (the
+    run records it)."""
+    from peg_torchrl.data.store import field_checksums
 
-    if not (Path(path) / "meta.json").exists():
+    meta_file = Path(path) / "meta.json"
+    if not meta_file.exists():
         return None
-    steps = read_demos(path).steps
-    h = hashlib.sha256()
-    for key in sorted(steps.keys(True, True), key=str):
-        a = steps.get(key).detach().cpu().contiguous().numpy()
-        h.update(f"{key} {a.dtype} {a.shape}".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()[:16]
+    meta = json.loads(meta_file.read_text())
+    checksums = meta.get("steps_sha256") or field_checksums(Path(path) / meta["steps_dir"])
+    return hashlib.sha256(json.dumps(checksums, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def run_settings(cfg, algo: str, seed: int, args) -> tuple:

@@ -9,21 +9,14 @@ from pathlib import Path
 
 import pytest
 
+from peg_torchrl.provenance import lock_versions
+
 ROOT = Path(__file__).resolve().parents[1]
 LOCK = ROOT / "requirements" / "figures.txt"
 
 
-def _lock() -> dict:
-    pins = {}
-    for line in LOCK.read_text().splitlines():
-        if line.strip() and not line.startswith("#"):
-            name, version = line.split("==")
-            pins[name.lower().replace("_", "-")] = version
-    return pins
-
-
 def test_the_lock_pins_every_package_the_figures_depend_on():
-    pins = _lock()
+    pins = lock_versions()
     for name in ("torch", "numpy", "torchrl", "tensordict", "mujoco", "dm-control", "hydra-core",
                  "omegaconf"):
         assert name in pins, name
@@ -51,7 +44,7 @@ def test_ci_runs_the_readme_test_command_in_the_locked_environment():
 @pytest.mark.skipif(os.environ.get("CI") != "true", reason="CI installs with the lock; a local venv may not")
 def test_ci_tests_in_the_locked_environment():
     differ = []
-    for name, version in _lock().items():
+    for name, version in lock_versions().items():
         try:
             installed = metadata.version(name)
         except metadata.PackageNotFoundError:

@@ -32,11 +32,15 @@ def test_the_environment_names_versions_commit_code_and_machine():
     assert set(FIGURE_KEYS) >= {"floats", "threads", "code"} and "cpu" not in FIGURE_KEYS
 
 
-def test_the_float_platform_names_the_kernels_not_the_marketing_name():
+def test_the_float_platform_names_the_kernels_not_the_marketing_name(monkeypatch):
+    """One CPU name, another vector unit: another key (whatever this machine is)."""
     import torch
 
-    assert f"torch {torch.backends.cpu.get_cpu_capability()}" in float_platform()
-    assert cpu_model() not in float_platform()
+    name, here = cpu_model(), float_platform()
+    assert f"torch {torch.backends.cpu.get_cpu_capability()}" in here
+    other = "AVX2" if torch.backends.cpu.get_cpu_capability() != "AVX2" else "AVX512"
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: other)
+    assert cpu_model() == name and float_platform() != here and f"torch {other}" in float_platform()
 
 
 def _copy(tmp_path):
