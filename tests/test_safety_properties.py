@@ -148,14 +148,17 @@ def run_c(lib, limits, requests):
        requests=st.lists(st.lists(finite, min_size=6, max_size=6), min_size=1, max_size=25))
 def test_the_c_controller_keeps_its_limits_for_any_request_sequence(c_core, force, torque, force_rate,
                                                                     torque_rate, requests):
-    """The controller's own clamp and rate limit, independent of the PC: every reference
-    within its limit, every step away from zero within the rate limit (from zero after the
-    RESET), and LIMIT_HIT exactly when the request was not applied as sent."""
+    """The controller's own clamp and rate limit, independent of the PC: every reference's
+    force and torque norms within their limits (so never more than the GP8's rated 78.45 N,
+    whatever the direction), every step away from zero within the rate limit (from zero after
+    the RESET), and LIMIT_HIT exactly when the request was not applied as sent."""
     refs, hits = run_c(c_core, (force, torque, force_rate, torque_rate), requests)
     step = [force_rate * 0.01] * 3 + [torque_rate * 0.01] * 3
     limit = [force] * 3 + [torque] * 3
     last = [0.0] * 6
     for request, ref, hit in zip(requests, refs, hits):
+        assert math.hypot(*ref[:3]) <= force * (1 + 1e-12) + EPS
+        assert math.hypot(*ref[3:]) <= torque * (1 + 1e-12) + EPS
         for i in range(6):
             assert abs(ref[i]) <= limit[i] + EPS
             within_step = abs(ref[i] - last[i]) <= step[i] + 1e-9 * max(1.0, step[i])

@@ -7,7 +7,12 @@
  *       [--substeps 40] [--period-us 10000] [--watchdog-periods 3] [--max-force-n 78.45]
  *       [--max-torque-nm 5] [--workspace-xy-mm 50] [--workspace-z-min-mm -30]
  *       [--workspace-z-max-mm 50] [--max-penetration-um 20] [--height-mm 1] [--key-file F]
- *       [--session-timeout-ms 2000] [--duration-s S]
+ *       [--session-timeout-ms 2000] [--duration-s S] [--counts-per-n 1] [--counts-per-nm 1]
+ *       [--commissioning 0]
+ *
+ * The model takes its wrench in N and N m, so its force scale is 1 count per N (and N m);
+ * --counts-per-n 0 leaves the scale unset (force control refused, as on a robot without one),
+ * --commissioning 1 runs with a provisional scale and the commissioning force cap.
  *
  * Prints "peg-controller-sim: listening on HOST:PORT" when ready and, when stopped
  * (SIGINT, SIGTERM or --duration-s), its counters as peg-robot-emulator does. SIGUSR1
@@ -70,7 +75,8 @@ static void usage(void)
                     "[--substeps N] [--period-us N] [--watchdog-periods N] [--max-force-n F] "
                     "[--max-torque-nm T] [--workspace-xy-mm X] [--workspace-z-min-mm Z] "
                     "[--workspace-z-max-mm Z] [--max-penetration-um P] [--height-mm H] [--key-file F] "
-                    "[--session-timeout-ms N] [--duration-s S] [--cell NAME=VALUE]... [--model-wider FILE.mjb]\n");
+                    "[--session-timeout-ms N] [--duration-s S] [--counts-per-n C] [--counts-per-nm C] "
+                    "[--commissioning 0|1] [--cell NAME=VALUE]... [--model-wider FILE.mjb]\n");
     exit(2);
 }
 
@@ -141,6 +147,8 @@ static void parse(int argc, char **argv, options *o)
     o->substeps = 40;
     o->max_penetration_um = 1e9;
     o->height_mm = 1.0;
+    o->cfg.counts_per_n = 1.0; /* the model's wrench is in N, N m */
+    o->cfg.counts_per_nm = 1.0;
     for (i = 1; i + 1 < argc; i += 2) {
         const char *f = argv[i], *v = argv[i + 1];
         if (strcmp(f, "--model") == 0) o->model = v;
@@ -161,6 +169,9 @@ static void parse(int argc, char **argv, options *o)
         else if (strcmp(f, "--height-mm") == 0) o->height_mm = number(f, v);
         else if (strcmp(f, "--duration-s") == 0) o->duration_s = number(f, v);
         else if (strcmp(f, "--model-wider") == 0) o->model_wider = v;
+        else if (strcmp(f, "--counts-per-n") == 0) o->cfg.counts_per_n = number(f, v);
+        else if (strcmp(f, "--counts-per-nm") == 0) o->cfg.counts_per_nm = number(f, v);
+        else if (strcmp(f, "--commissioning") == 0) o->cfg.commissioning = (uint8_t)number(f, v);
         else if (strcmp(f, "--cell") == 0) {
             if (cell_set(&o->cell, v) != 0) {
                 fprintf(stderr, "peg-controller-sim: --cell %s is invalid: expected NAME=VALUE of the robot model\n", v);
@@ -205,6 +216,9 @@ static void print_counters(const peg_core *c, const sim_robot *r)
     put_count(&first, "replies", n->replies);
     put_count(&first, "foreign", n->foreign);
     put_count(&first, "foreign_safe_stop", n->foreign_safe_stop);
+    put_count(&first, "stops_unlinked", n->stops_unlinked);
+    put_count(&first, "stops_untracked", n->stops_untracked);
+    put_count(&first, "session_timeouts", n->session_timeouts);
     put_count(&first, "not_linked", n->not_linked);
     put_count(&first, "old_seq", n->old_seq);
     put_count(&first, "start_link", n->start_link);
@@ -224,9 +238,9 @@ static void print_counters(const peg_core *c, const sim_robot *r)
         put_count(&first, name, n->malformed[i]);
     }
     for (i = PEG_MODE_RESET; i <= PEG_MODE_STOP_LINK; i++) put_count(&first, modes[i], n->modes[i]);
-    printf("}; max |applied wrench| [%g, %g, %g, %g, %g, %g] (N, N·m)\n", r->max_abs_applied[0],
-           r->max_abs_applied[1], r->max_abs_applied[2], r->max_abs_applied[3], r->max_abs_applied[4],
-           r->max_abs_applied[5]);
+    printf("}; max |applied wrench| [%g, %g, %g, %g, %g, %g] (N, N·m); max applied norms %.17g N, %.17g N·m\n",
+           r->max_abs_applied[0], r->max_abs_applied[1], r->max_abs_applied[2], r->max_abs_applied[3],
+           r->max_abs_applied[4], r->max_abs_applied[5], r->max_applied_norm[0], r->max_applied_norm[1]);
     fflush(stdout);
 }
 
@@ -243,9 +257,16 @@ static uint32_t urandom32(void *ctx)
 /* The core's watchdog and session timeout, logged as peg-robot-emulator logs a trip. */
 static void poll_watchdog(peg_core *core)
 {
+    uint32_t trips = core->counts.watchdog_trips, lapses = core->counts.session_timeouts;
     if (peg_core_poll(core, now_ns())) {
-        fprintf(stderr, "emulator: watchdog: no command for %.1f ms: holding, wrench zeroed\n",
-                (double)(now_ns() - core->last_cmd_ns) / 1e6);
+        if (core->counts.watchdog_trips != trips) {
+            fprintf(stderr, "emulator: watchdog: no command for %.1f ms: holding, wrench zeroed\n",
+                    (double)(now_ns() - core->last_cmd_ns) / 1e6);
+        }
+        if (core->counts.session_timeouts != lapses) {
+            fprintf(stderr, "emulator: link timed out after %.1f ms of silence: holding, wrench zeroed\n",
+                    (double)(now_ns() - core->last_cmd_ns) / 1e6);
+        }
     }
 }
 
@@ -259,7 +280,7 @@ int main(int argc, char **argv)
     peg_core core;
     peg_sensors sensors;
     const char *bad;
-    int sock, urandom, estop_seen = 0;
+    int sock, urandom, estop_seen = 0, estop = 0;
     struct sockaddr_in addr;
     socklen_t addr_len = sizeof addr;
     uint8_t buf[2048];
@@ -312,10 +333,11 @@ int main(int argc, char **argv)
         unsigned k;
         if (estop_toggles != estop_seen) {
             estop_seen = estop_toggles;
-            core.estop = (uint8_t)!core.estop;
-            if (core.estop) memset(core.reference, 0, sizeof core.reference);
-            fprintf(stderr, "emulator: emergency stop %s\n", core.estop ? "pressed" : "released");
+            estop = !estop;
+            fprintf(stderr, "emulator: emergency stop %s\n", estop ? "pressed" : "released");
         }
+        peg_core_robot_status(&core, estop, 1, 0); /* the robot's status, as a robot reads it each tick */
+        robot_set_wrench(&robot, core.reference);
         if (deadline != 0) { /* wake 1 ms early and poll up to the watchdog time */
             uint64_t left = deadline > t + 1000000ull ? deadline - t - 1000000ull : 0;
             if (left < wait_ns) wait_ns = left;
@@ -340,22 +362,26 @@ int main(int argc, char **argv)
             act = peg_core_receive(&core, buf, (size_t)n, src, now_ns());
             if (act != PEG_DO_NOTHING) {
                 int failed = 0;
-                if (act == PEG_DO_MOVE) {
-                    robot_place(&robot, core.start_pose);
-                    peg_core_move_done(&core);
-                } else if (act == PEG_DO_RUN) {
+                if (act == PEG_DO_RUN) {
                     failed = robot_period(&robot, core.reference);
+                } else if (act == PEG_DO_MOVE) {
+                    robot_place(&robot, core.start_pose); /* the move is instant here */
                 }
                 if (act == PEG_DO_MOVE || act == PEG_DO_RUN) {
                     /* once per period: the checks and the reply read the same reading */
                     robot_sense(&robot, &sensors);
                 }
-                sensors.fault = failed;
-                if (act == PEG_DO_RUN) {
+                sensors.fault = 0;
+                if (act == PEG_DO_MOVE) {
+                    peg_core_move_done(&core, sensors.pose); /* READY only at the target */
+                } else if (act == PEG_DO_RUN) {
+                    if (failed) {
+                        peg_core_fault(&core, PEG_FAULT_PLATFORM);
+                    }
                     peg_core_period_done(&core, &sensors); /* a fault zeroes the reference */
                     if (core.state == PEG_FAULT) {
-                        fprintf(stderr, "emulator: controller fault (physics failure or penetration %.2f um)\n",
-                                sensors.penetration_um);
+                        fprintf(stderr, "emulator: controller fault: %s (penetration %.2f um)\n",
+                                peg_fault_name(core.fault), sensors.penetration_um);
                     }
                 }
                 robot_set_wrench(&robot, core.reference);

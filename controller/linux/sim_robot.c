@@ -174,6 +174,11 @@ int robot_steps(sim_robot *r, const double commanded[6], int n)
     for (i = 0; i < 6; i++) {
         if (fabs(commanded[i]) > r->max_abs_applied[i]) r->max_abs_applied[i] = fabs(commanded[i]);
     }
+    for (i = 0; i < 2; i++) {
+        const double *v = commanded + 3 * i;
+        double norm = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        if (norm > r->max_applied_norm[i]) r->max_applied_norm[i] = norm;
+    }
     for (i = 0; i < n; i++) {
         mj_step(r->m, r->d);
     }

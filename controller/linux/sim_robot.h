@@ -22,6 +22,7 @@ typedef struct {
     double max_penetration_um;
     int warnings[3];
     double max_abs_applied[6];
+    double max_applied_norm[2]; /* the largest applied force (N) and torque (N m) norms */
     sim_cell *cell; /* the non-ideal cell, or NULL */
     uint64_t episodes; /* robot_place calls after the first (a cell's episode number) */
 } sim_robot;

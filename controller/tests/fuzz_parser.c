@@ -50,6 +50,8 @@ static peg_core running_core(void)
     memset(&s, 0, sizeof s);
     s.pose[2] = 1.0;
     peg_config_defaults(&cfg);
+    cfg.counts_per_n = 100.0; /* a scale set: force control starts */
+    cfg.counts_per_nm = 1000.0;
     peg_core_init(&c, &cfg, session_rng, NULL);
     memset(&cmd, 0, sizeof cmd);
     cmd.seq = 1;
@@ -62,7 +64,7 @@ static peg_core running_core(void)
     memcpy(cmd.start_pose, start, sizeof start);
     n = peg_encode_command(&cmd, NULL, 0, 0, p, sizeof p);
     if (peg_core_receive(&c, p, n, PC, 2000) == PEG_DO_MOVE) {
-        peg_core_move_done(&c);
+        peg_core_move_done(&c, c.start_pose);
     }
     cmd.seq = 3;
     cmd.mode = PEG_MODE_RUN;
@@ -97,9 +99,17 @@ static int check_one(const uint8_t *data, size_t len)
         }
     }
     for (i = 0; i < 6; i++) {
-        double lim = i < 3 ? c.cfg.max_force_n : c.cfg.max_torque_nm;
-        if (!isfinite(c.reference[i]) || fabs(c.reference[i]) > lim) {
-            fprintf(stderr, "reference wrench %g beyond %g\n", c.reference[i], lim);
+        if (!isfinite(c.reference[i])) {
+            fprintf(stderr, "reference wrench %g not finite\n", c.reference[i]);
+            return 1;
+        }
+    }
+    for (i = 0; i < 2; i++) { /* the force and torque norms */
+        const double *v = c.reference + 3 * i;
+        double lim = i == 0 ? c.cfg.max_force_n : c.cfg.max_torque_nm;
+        double norm = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        if (norm > lim * (1.0 + 1e-12)) {
+            fprintf(stderr, "reference %s norm %g beyond %g\n", i == 0 ? "force" : "torque", norm, lim);
             return 1;
         }
     }

@@ -29,7 +29,7 @@ static peg_action send(peg_core *c, uint32_t seq, uint8_t mode, const double *wr
     if (mode == PEG_MODE_RESET) memcpy(cmd.start_pose, start, sizeof start);
     len = peg_encode_command(&cmd, NULL, 0, 0, p, sizeof p);
     act = peg_core_receive(c, p, len, pc, now);
-    if (act == PEG_DO_MOVE) peg_core_move_done(c);
+    if (act == PEG_DO_MOVE) peg_core_move_done(c, c->start_pose);
     return act;
 }
 
@@ -42,6 +42,8 @@ int peg_harness_run(const double limits[4], const double *requests, int n, doubl
     uint64_t now = 1000000000ull;
     int k;
     peg_config_defaults(&cfg);
+    cfg.counts_per_n = 100.0; /* a scale set: force control starts */
+    cfg.counts_per_nm = 1000.0;
     cfg.max_force_n = limits[0];
     cfg.max_torque_nm = limits[1];
     cfg.max_force_rate_n_per_s = limits[2];

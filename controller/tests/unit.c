@@ -218,7 +218,7 @@ static uint8_t reply_buf[PEG_STATE_SIZE];
 static peg_action feed(peg_core *c, const uint8_t *p, size_t n, peg_addr from, uint64_t now)
 {
     peg_action a = peg_core_receive(c, p, n, from, now);
-    if (a == PEG_DO_MOVE) peg_core_move_done(c);
+    if (a == PEG_DO_MOVE) peg_core_move_done(c, c->start_pose);
     if (a == PEG_DO_RUN) peg_core_period_done(c, &SENSORS);
     if (a != PEG_DO_NOTHING) CHECK(peg_core_reply(c, &SENSORS, now, reply_buf, sizeof reply_buf) == PEG_STATE_SIZE);
     return a;
@@ -230,6 +230,14 @@ static void reply_state(peg_state *st)
 }
 
 static const double START[6] = {0.0, 0.0, 1.0, 0.0, 0.0, 0.0};
+
+/* The defaults with a force scale set (the defaults have none: RESET is refused without one). */
+static void test_defaults(peg_config *cfg)
+{
+    peg_config_defaults(cfg);
+    cfg->counts_per_n = 100.0;
+    cfg->counts_per_nm = 1000.0;
+}
 
 static int same_peer_port(const peg_core *c)
 {
@@ -263,7 +271,7 @@ static void test_episode_and_session_owner(void)
     uint32_t seq;
     uint64_t now = 1000 * MS;
     static const double big[6] = {0, 0, -1000.0, 0, 0, 0};
-    peg_config_defaults(&cfg);
+    test_defaults(&cfg);
     start_running(&c, &cfg, &seq, &now);
     reply_state(&st);
     CHECK(st.state == PEG_RUNNING && st.echo_seq == seq - 1 && st.session == c.session && st.session != 0u);
@@ -302,9 +310,14 @@ static void test_episode_and_session_owner(void)
     n = command(p, seq++, PEG_MODE_RUN, big, NULL, NULL, 0);
     feed(&c, p, n, PC, now + 3 * MS);
     CHECK(c.state == PEG_SAFE_STOPPED && c.reference[2] == 0.0 && c.counts.run_refused == 1u);
-    /* once the owner has been silent for the watchdog time, another sender may link */
+    /* safe-stopped, the session is still its owner's: another sender may link only once the
+     * owner has been silent for the session timeout */
     n = command(p, 900, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
     CHECK(feed(&c, p, n, OTHER, now + 3 * MS + 30 * MS) == PEG_DO_REPLY);
+    reply_state(&st);
+    CHECK((st.status & PEG_STATUS_REFUSED) && c.peer.port == PC.port);
+    n = command(p, 901, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
+    CHECK(feed(&c, p, n, OTHER, now + 3 * MS + 2000 * MS) == PEG_DO_REPLY);
     reply_state(&st);
     CHECK(!(st.status & PEG_STATUS_REFUSED) && c.peer.port == OTHER.port);
 }
@@ -315,7 +328,7 @@ static void test_watchdog_timing(void)
     peg_config cfg;
     uint32_t seq;
     uint64_t now = 5000 * MS, last;
-    peg_config_defaults(&cfg);
+    test_defaults(&cfg);
     start_running(&c, &cfg, &seq, &now);
     last = c.last_cmd_ns;
     CHECK(peg_core_watchdog_deadline(&c) == last + 30 * MS);
@@ -336,7 +349,7 @@ static void test_a_resent_reset_continues_the_same_move(void)
     size_t n;
     uint64_t now = 100 * MS;
     static const double other[6] = {0.5, 0.0, 1.0, 0.0, 0.0, 0.0};
-    peg_config_defaults(&cfg);
+    test_defaults(&cfg);
     CHECK(peg_core_init(&c, &cfg, counter_rng, &rng_state) == NULL);
     n = command(p, 1, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
     feed(&c, p, n, PC, now);
@@ -344,7 +357,7 @@ static void test_a_resent_reset_continues_the_same_move(void)
     CHECK(peg_core_receive(&c, p, n, PC, now + MS) == PEG_DO_MOVE && c.state == PEG_MOVING);
     n = command(p, 3, PEG_MODE_RESET, NULL, START, NULL, 0); /* resent while moving */
     CHECK(peg_core_receive(&c, p, n, PC, now + 11 * MS) == PEG_DO_REPLY && c.state == PEG_MOVING);
-    peg_core_move_done(&c);
+    peg_core_move_done(&c, START);
     n = command(p, 4, PEG_MODE_RESET, NULL, START, NULL, 0); /* resent once there */
     CHECK(peg_core_receive(&c, p, n, PC, now + 21 * MS) == PEG_DO_REPLY && c.state == PEG_READY);
     n = command(p, 5, PEG_MODE_RESET, NULL, other, NULL, 0); /* another target: a new move */
@@ -361,7 +374,7 @@ static void test_reset_box_and_sequence_wrap(void)
     uint32_t seq, i;
     uint64_t now = 100 * MS;
     double far_pose[6] = {0.0, 0.0, 500.0, 0.0, 0.0, 0.0};
-    peg_config_defaults(&cfg);
+    test_defaults(&cfg);
     start_running(&c, &cfg, &seq, &now);
     n = command(p, seq++, PEG_MODE_RESET, NULL, far_pose, NULL, 0);
     CHECK(feed(&c, p, n, PC, now + MS) == PEG_DO_REPLY);
@@ -399,7 +412,7 @@ static void test_authentication(void)
     uint32_t seq, old_session;
     uint64_t now = 100 * MS;
     static const double big[6] = {0, 0, -100.0, 0, 0, 0};
-    peg_config_defaults(&cfg);
+    test_defaults(&cfg);
     memcpy(cfg.key, KEY, sizeof KEY);
     cfg.key_len = sizeof KEY;
     start_running(&c, &cfg, &seq, &now);
@@ -434,7 +447,7 @@ static void test_controller_stops(void)
     uint32_t seq;
     uint64_t now = 100 * MS;
     peg_sensors s = SENSORS;
-    peg_config_defaults(&cfg);
+    test_defaults(&cfg);
     start_running(&c, &cfg, &seq, &now);
     s.pose[0] = 60.0; /* outside the box */
     peg_core_period_done(&c, &s);
@@ -458,14 +471,17 @@ static void test_controller_stops(void)
         reply_state(&st);
         CHECK(st.state == PEG_FAULT && (st.status & PEG_STATUS_FAULT) && st.pose[1] == 0.0);
     }
-    /* the e-stop refuses RUN and RESET */
+    /* the e-stop zeroes the reference at once, latches SAFE_STOPPED, refuses RUN and RESET */
     start_running(&c, &cfg, &seq, &now);
-    c.estop = 1;
+    peg_core_robot_status(&c, 1, 1, 0);
+    CHECK(c.reference[2] == 0.0 && c.state == PEG_SAFE_STOPPED && !peg_core_force_control(&c));
     {
         uint8_t p[256];
         size_t n = command(p, seq++, PEG_MODE_RUN, NULL, NULL, NULL, 0);
         CHECK(feed(&c, p, n, PC, now + MS) == PEG_DO_REPLY && c.counts.refused_estop == 1u);
-        CHECK(c.reference[2] == -5.0 || c.reference[2] == 0.0);
+        CHECK(c.reference[2] == 0.0);
+        n = command(p, seq++, PEG_MODE_RESET, NULL, START, NULL, 0);
+        CHECK(feed(&c, p, n, PC, now + 2 * MS) == PEG_DO_REPLY && c.state == PEG_SAFE_STOPPED);
     }
 }
 
@@ -505,7 +521,7 @@ static void test_configure(void)
     uint32_t seq;
     uint64_t now = 100 * MS;
     double w[6], pose[6];
-    peg_config_defaults(&cfg);
+    test_defaults(&cfg);
     start_running(&c, &cfg, &seq, &now);
     CHECK(c.reference[2] == -5.0);
     /* lower limits: accepted, and the present reference is clamped at once */
@@ -549,7 +565,7 @@ static void test_units(void)
     CHECK(peg_to_counts(1.2345675, PEG_UM_PER_MM, &bad) == 1235 && !bad);  /* mm -> µm, rounded */
     CHECK(peg_to_counts(-1.2345, PEG_UM_PER_MM, &bad) == -1235 && !bad);   /* half away from zero */
     CHECK(peg_to_counts(-2.00004, PEG_TENTH_MDEG_PER_DEG, &bad) == -20000 && !bad);
-    CHECK(peg_to_counts(-10.0, PEG_FCS_COUNTS_PER_N, &bad) == (int32_t)(-10.0 * PEG_FCS_COUNTS_PER_N) && !bad);
+    CHECK(peg_to_counts(-10.0, 100.0, &bad) == -1000 && !bad);
     CHECK(peg_to_counts(1e12, PEG_UM_PER_MM, &bad) == 2147483647 && bad);
     bad = 0;
     CHECK(peg_to_counts(-1e12, PEG_UM_PER_MM, &bad) == -2147483647 && bad);
@@ -557,6 +573,316 @@ static void test_units(void)
     CHECK(peg_to_counts(nan(""), 1.0, &bad) == 0 && bad);
     CHECK(peg_from_counts(-20000, PEG_TENTH_MDEG_PER_DEG) == -2.0);
     CHECK(peg_from_counts(peg_to_counts(0.0005, PEG_UM_PER_MM, NULL), PEG_UM_PER_MM) == 0.001);
+}
+
+/* --- the rules a controller on a real robot needs (each failed on the earlier core) -------- */
+static double norm3v(const double *v)
+{
+    return sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+}
+
+static void test_session_rules(void)
+{
+    peg_core c;
+    peg_config cfg;
+    peg_state st;
+    uint8_t p[256];
+    size_t n;
+    uint32_t seq, session;
+    uint64_t now = 100 * MS;
+    static const double push[6] = {0, 0, -40.0, 0, 0, 0};
+    test_defaults(&cfg);
+    /* a SAFE_STOP with no link is honoured and answered */
+    CHECK(peg_core_init(&c, &cfg, counter_rng, &rng_state) == NULL);
+    n = command(p, 3, PEG_MODE_SAFE_STOP, NULL, NULL, NULL, 0);
+    CHECK(feed(&c, p, n, OTHER, now) == PEG_DO_REPLY && c.state == PEG_SAFE_STOPPED);
+    reply_state(&st);
+    CHECK((st.status & PEG_STATUS_SAFE_STOPPED) && c.counts.stops_unlinked == 1u && !c.linked);
+    /* a foreign SAFE_STOP then a foreign START_LINK mid-episode: the session stays the owner's */
+    start_running(&c, &cfg, &seq, &now);
+    session = c.session;
+    n = command(p, 77, PEG_MODE_SAFE_STOP, NULL, NULL, NULL, 0);
+    CHECK(feed(&c, p, n, OTHER, now + 1 * MS) == PEG_DO_REPLY && c.state == PEG_SAFE_STOPPED);
+    n = command(p, 78, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
+    CHECK(feed(&c, p, n, OTHER, now + 41 * MS) == PEG_DO_REPLY);
+    reply_state(&st);
+    CHECK((st.status & PEG_STATUS_REFUSED) && same_peer_port(&c) && c.session == session);
+    n = command(p, seq++, PEG_MODE_RESET, NULL, START, NULL, 0); /* the owner goes on */
+    CHECK(feed(&c, p, n, PC, now + 42 * MS) == PEG_DO_MOVE && c.state == PEG_READY);
+    /* the owner's START_LINK replayed or duplicated while live: dropped, the session kept */
+    n = command(p, 1, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
+    CHECK(feed(&c, p, n, PC, now + 43 * MS) == PEG_DO_NOTHING && c.session == session);
+    CHECK(c.state == PEG_READY && c.counts.old_seq == 1u);
+    n = command(p, seq++, PEG_MODE_START_LINK, NULL, NULL, NULL, 0); /* a newer one: a new session */
+    CHECK(feed(&c, p, n, PC, now + 44 * MS) == PEG_DO_REPLY && c.session != session);
+    /* with a key: an untagged SAFE_STOP from the owner's port 2^31 - 1 ahead is honoured but
+     * moves no sequence state, so the owner's next tagged command is taken */
+    memcpy(cfg.key, KEY, sizeof KEY);
+    cfg.key_len = sizeof KEY;
+    start_running(&c, &cfg, &seq, &now);
+    n = command(p, seq + 0x7FFFFFFEu, PEG_MODE_SAFE_STOP, NULL, NULL, NULL, 0);
+    CHECK(feed(&c, p, n, PC, now + MS) == PEG_DO_REPLY && c.state == PEG_SAFE_STOPPED);
+    CHECK(c.last_cmd_seq == seq - 1u && c.counts.stops_untracked == 1u);
+    n = command(p, seq++, PEG_MODE_RESET, NULL, START, KEY, c.session);
+    CHECK(feed(&c, p, n, PC, now + 2 * MS) == PEG_DO_MOVE && c.state == PEG_READY);
+    cfg.key_len = 0;
+    /* the session timeout is never below the watchdog time, and it zeroes the reference */
+    cfg.session_timeout_ms = 20u;
+    CHECK(strcmp(peg_config_check(&cfg), "session_timeout_ms") == 0);
+    cfg.session_timeout_ms = 30u;
+    CHECK(peg_config_check(&cfg) == NULL);
+    start_running(&c, &cfg, &seq, &now);
+    n = command(p, seq++, PEG_MODE_RUN, push, NULL, NULL, 0);
+    feed(&c, p, n, PC, now + 10 * MS);
+    CHECK(c.reference[2] < -40.0 + 1e-9 && c.reference[2] > -41.0);
+    CHECK(peg_core_poll(&c, c.last_cmd_ns + 30 * MS) == 1 && c.reference[2] == 0.0 && !c.linked);
+    CHECK(c.state == PEG_WATCHDOG_HOLD && c.counts.session_timeouts == 1u);
+    start_running(&c, &cfg, &seq, &now);
+    n = command(p, seq++, PEG_MODE_HOLD, NULL, NULL, NULL, 0);
+    feed(&c, p, n, PC, now + 10 * MS);
+    c.reference[2] = -40.0; /* whatever a platform left: the timeout zeroes it */
+    CHECK(peg_core_poll(&c, c.last_cmd_ns + 30 * MS) == 1 && c.reference[2] == 0.0 && c.state == PEG_IDLE);
+}
+
+static void test_stops_end_force_control(void)
+{
+    peg_core c;
+    peg_config cfg;
+    peg_state st;
+    peg_sensors s;
+    uint8_t p[256];
+    size_t n;
+    uint32_t seq;
+    uint64_t now = 100 * MS;
+    static const uint8_t modes[3] = {PEG_MODE_HOLD, PEG_MODE_SAFE_STOP, PEG_MODE_STOP_LINK};
+    unsigned i;
+    test_defaults(&cfg);
+    for (i = 0; i < 3; i++) {
+        start_running(&c, &cfg, &seq, &now);
+        CHECK(peg_core_force_control(&c));
+        n = command(p, seq++, modes[i], NULL, NULL, NULL, 0);
+        feed(&c, p, n, PC, now + MS);
+        CHECK(!peg_core_force_control(&c) && c.reference[2] == 0.0);
+    }
+    start_running(&c, &cfg, &seq, &now);
+    peg_core_poll(&c, c.last_cmd_ns + 30 * MS);
+    CHECK(c.state == PEG_WATCHDOG_HOLD && !peg_core_force_control(&c));
+    /* a failed force reference faults, and the reply names why */
+    start_running(&c, &cfg, &seq, &now);
+    peg_core_fault(&c, PEG_FAULT_REFERENCE);
+    CHECK(c.state == PEG_FAULT && !peg_core_force_control(&c) && c.reference[2] == 0.0);
+    n = command(p, seq++, PEG_MODE_HOLD, NULL, NULL, NULL, 0);
+    feed(&c, p, n, PC, now + MS);
+    reply_state(&st);
+    CHECK(st.state == PEG_FAULT && st.detail == PEG_FAULT_REFERENCE);
+    CHECK(strcmp(peg_fault_name(st.detail), "reference") == 0 && strcmp(peg_fault_name(99), "?") == 0);
+    /* the checks run in READY too, not only RUNNING */
+    CHECK(peg_core_init(&c, &cfg, counter_rng, &rng_state) == NULL);
+    n = command(p, 1, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
+    feed(&c, p, n, PC, now);
+    n = command(p, 2, PEG_MODE_RESET, NULL, START, NULL, 0);
+    feed(&c, p, n, PC, now + MS);
+    CHECK(c.state == PEG_READY);
+    s = SENSORS;
+    s.wrench[0] = 80.0; /* a collision while waiting for the first RUN */
+    peg_core_period_done(&c, &s);
+    CHECK(c.state == PEG_FAULT && c.fault == PEG_FAULT_MEASURED_FORCE);
+    /* a failed sense outside RUN: SENSOR_FAULT, zeros, never a valid-looking pose */
+    CHECK(peg_core_init(&c, &cfg, counter_rng, &rng_state) == NULL);
+    n = command(p, 1, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
+    CHECK(peg_core_receive(&c, p, n, PC, now) == PEG_DO_REPLY);
+    s = SENSORS;
+    s.pose[0] = 3.0;
+    s.fault = 1;
+    CHECK(peg_core_reply(&c, &s, now, reply_buf, sizeof reply_buf) == PEG_STATE_SIZE);
+    reply_state(&st);
+    CHECK((st.status & PEG_STATUS_SENSOR_FAULT) && st.pose[0] == 0.0 && st.state == PEG_FAULT);
+    CHECK(st.detail == PEG_FAULT_SENSOR);
+}
+
+static void test_reset_moves(void)
+{
+    peg_core c;
+    peg_config cfg;
+    peg_state st;
+    uint8_t p[256];
+    size_t n;
+    uint64_t now = 100 * MS;
+    static const double other[6] = {0.5, 0.0, 1.0, 0.0, 0.0, 0.0};
+    double bad[6] = {0.0, 0.0, 1.0, 179.0, 89.0, 1e9};
+    test_defaults(&cfg);
+    CHECK(peg_core_init(&c, &cfg, counter_rng, &rng_state) == NULL);
+    n = command(p, 1, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
+    feed(&c, p, n, PC, now);
+    /* a new target mid-move restarts the move; the old move ending elsewhere is no READY */
+    n = command(p, 2, PEG_MODE_RESET, NULL, START, NULL, 0);
+    CHECK(peg_core_receive(&c, p, n, PC, now + MS) == PEG_DO_MOVE);
+    n = command(p, 3, PEG_MODE_RESET, NULL, other, NULL, 0);
+    CHECK(peg_core_receive(&c, p, n, PC, now + 2 * MS) == PEG_DO_MOVE && c.start_pose[0] == 0.5);
+    peg_core_move_done(&c, START);
+    CHECK(c.state == PEG_FAULT && c.fault == PEG_FAULT_OFF_TARGET);
+    n = command(p, 4, PEG_MODE_RESET, NULL, other, NULL, 0); /* RESET clears it */
+    CHECK(peg_core_receive(&c, p, n, PC, now + 3 * MS) == PEG_DO_MOVE && c.state == PEG_MOVING);
+    peg_core_move_done(&c, other);
+    CHECK(c.state == PEG_READY && c.fault == PEG_FAULT_NONE);
+    /* an orientation far from the nominal is refused like a target outside the box */
+    n = command(p, 5, PEG_MODE_RESET, NULL, bad, NULL, 0);
+    CHECK(feed(&c, p, n, PC, now + 4 * MS) == PEG_DO_REPLY && c.state == PEG_HOLDING);
+    reply_state(&st);
+    CHECK((st.status & PEG_STATUS_LIMIT_HIT) && c.counts.reset_refused == 1u);
+    bad[3] = 0.0; bad[4] = 0.0; bad[5] = 95.0;
+    n = command(p, 6, PEG_MODE_RESET, NULL, bad, NULL, 0);
+    feed(&c, p, n, PC, now + 5 * MS);
+    CHECK(c.counts.reset_refused == 2u);
+    bad[3] = 5.0; bad[4] = -5.0; bad[5] = 45.0;
+    n = command(p, 7, PEG_MODE_RESET, NULL, bad, NULL, 0);
+    CHECK(feed(&c, p, n, PC, now + 6 * MS) == PEG_DO_MOVE && c.state == PEG_READY);
+}
+
+static void test_norm_clamp_and_zero_target(void)
+{
+    peg_core c;
+    peg_config cfg;
+    peg_state st;
+    uint8_t p[256];
+    size_t n;
+    uint32_t seq, i;
+    uint64_t now = 100 * MS;
+    static const double corner[6] = {78.45, 78.45, 78.45, 10.0, 10.0, 10.0};
+    static const double up[6] = {0, 0, 78.45, 0, 0, 0};
+    test_defaults(&cfg);
+    start_running(&c, &cfg, &seq, &now);
+    for (i = 0; i < 6; i++) {
+        n = command(p, seq++, PEG_MODE_RUN, corner, NULL, NULL, 0);
+        now += 10 * MS;
+        feed(&c, p, n, PC, now);
+        CHECK(norm3v(c.reference) <= cfg.max_force_n * (1.0 + 1e-12));
+        CHECK(norm3v(c.reference + 3) <= cfg.max_torque_nm * (1.0 + 1e-12));
+    }
+    CHECK(fabs(norm3v(c.reference) - cfg.max_force_n) < 1e-9 && c.limit_hit);
+    /* after a positive reference, a zero target is zero at once (not a crossing) */
+    for (i = 0; i < 3; i++) {
+        n = command(p, seq++, PEG_MODE_RUN, up, NULL, NULL, 0);
+        now += 10 * MS;
+        feed(&c, p, n, PC, now);
+    }
+    CHECK(c.reference[2] == 78.45);
+    n = command(p, seq++, PEG_MODE_RUN, NULL, NULL, NULL, 0);
+    now += 10 * MS;
+    feed(&c, p, n, PC, now);
+    reply_state(&st);
+    CHECK(c.reference[2] == 0.0 && !(st.status & PEG_STATUS_LIMIT_HIT));
+}
+
+static void test_robot_status(void)
+{
+    peg_core c;
+    peg_config cfg;
+    peg_state st;
+    uint8_t p[256];
+    size_t n;
+    uint32_t seq;
+    uint64_t now = 100 * MS;
+    test_defaults(&cfg);
+    start_running(&c, &cfg, &seq, &now);
+    peg_core_robot_status(&c, 0, 0, 0); /* servo power lost while running */
+    CHECK(c.state == PEG_FAULT && c.fault == PEG_FAULT_SERVO_OFF && c.reference[2] == 0.0);
+    n = command(p, seq++, PEG_MODE_RESET, NULL, START, NULL, 0);
+    CHECK(feed(&c, p, n, PC, now + MS) == PEG_DO_REPLY && c.state == PEG_FAULT); /* refused */
+    reply_state(&st);
+    CHECK((st.status & PEG_STATUS_SERVO_OFF) && st.detail == PEG_FAULT_SERVO_OFF);
+    peg_core_robot_status(&c, 0, 1, 0);
+    n = command(p, seq++, PEG_MODE_RESET, NULL, START, NULL, 0);
+    CHECK(feed(&c, p, n, PC, now + 2 * MS) == PEG_DO_MOVE && c.state == PEG_READY);
+    peg_core_robot_status(&c, 0, 1, 1);
+    CHECK(c.state == PEG_FAULT && c.fault == PEG_FAULT_ALARM);
+    n = command(p, seq++, PEG_MODE_HOLD, NULL, NULL, NULL, 0);
+    feed(&c, p, n, PC, now + 3 * MS);
+    reply_state(&st);
+    CHECK((st.status & PEG_STATUS_ALARM) && !(st.status & PEG_STATUS_SERVO_OFF));
+    /* idle with the servo off: reported, nothing latched */
+    CHECK(peg_core_init(&c, &cfg, counter_rng, &rng_state) == NULL);
+    peg_core_robot_status(&c, 0, 0, 0);
+    n = command(p, 1, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
+    feed(&c, p, n, PC, now);
+    reply_state(&st);
+    CHECK(st.state == PEG_HOLDING && (st.status & PEG_STATUS_SERVO_OFF));
+}
+
+static void test_force_scale(void)
+{
+    peg_core c;
+    peg_config cfg;
+    peg_state st;
+    peg_sensors s;
+    uint8_t p[256];
+    size_t n;
+    uint32_t seq, i;
+    uint64_t now = 100 * MS;
+    static const double big[6] = {0, 0, -100.0, 0, 0, 2.0};
+    static const double push[6] = {0, 0, -10.0, 0, 0, 0};
+    /* no scale: RESET refused, the reply names it */
+    peg_config_defaults(&cfg);
+    CHECK(cfg.counts_per_n == 0.0 && peg_config_check(&cfg) == NULL);
+    CHECK(peg_core_init(&c, &cfg, counter_rng, &rng_state) == NULL);
+    n = command(p, 1, PEG_MODE_START_LINK, NULL, NULL, NULL, 0);
+    feed(&c, p, n, PC, now);
+    n = command(p, 2, PEG_MODE_RESET, NULL, START, NULL, 0);
+    CHECK(feed(&c, p, n, PC, now + MS) == PEG_DO_REPLY && c.state == PEG_FAULT);
+    reply_state(&st);
+    CHECK(st.detail == PEG_FAULT_FORCE_SCALE && strcmp(peg_fault_name(st.detail), "force_scale") == 0);
+    cfg.counts_per_n = -1.0;
+    CHECK(strcmp(peg_config_check(&cfg), "counts_per_n") == 0);
+    cfg.counts_per_n = 100.0;
+    cfg.counts_per_nm = 1e9;
+    CHECK(strcmp(peg_config_check(&cfg), "counts_per_nm") == 0);
+    /* commissioning: force control with a provisional scale, capped at a few newtons */
+    peg_config_defaults(&cfg);
+    cfg.commissioning = 1;
+    start_running(&c, &cfg, &seq, &now);
+    for (i = 0; i < 3; i++) {
+        n = command(p, seq++, PEG_MODE_RUN, big, NULL, NULL, 0);
+        now += 10 * MS;
+        feed(&c, p, n, PC, now);
+    }
+    reply_state(&st);
+    CHECK(fabs(norm3v(c.reference) - PEG_COMMISSIONING_MAX_FORCE_N) < 1e-9);
+    CHECK(norm3v(c.reference + 3) <= PEG_COMMISSIONING_MAX_TORQUE_NM + 1e-12);
+    CHECK((st.status & PEG_STATUS_COMMISSIONING) && (st.status & PEG_STATUS_LIMIT_HIT));
+    /* the run-time check: settled against a steady push, the measured Fz balances it */
+    test_defaults(&cfg);
+    start_running(&c, &cfg, &seq, &now);
+    s = SENSORS;
+    s.wrench[2] = 10.0;
+    for (i = 0; i < 30; i++) {
+        peg_action a;
+        n = command(p, seq++, PEG_MODE_RUN, push, NULL, NULL, 0);
+        now += 10 * MS;
+        a = peg_core_receive(&c, p, n, PC, now);
+        CHECK(a == PEG_DO_RUN);
+        peg_core_period_done(&c, &s);
+    }
+    CHECK(c.state == PEG_RUNNING);
+    s.wrench[2] = 2.0; /* the sensor reads a fifth of it: a scale that differs */
+    for (i = 0; i < 30 && c.state == PEG_RUNNING; i++) {
+        n = command(p, seq++, PEG_MODE_RUN, push, NULL, NULL, 0);
+        now += 10 * MS;
+        peg_core_receive(&c, p, n, PC, now);
+        peg_core_period_done(&c, &s);
+    }
+    CHECK(c.state == PEG_FAULT && c.fault == PEG_FAULT_FORCE_DISAGREES && i <= PEG_AGREE_PERIODS);
+    /* moving, the same reading is no disagreement (the push is still accelerating it) */
+    start_running(&c, &cfg, &seq, &now);
+    s = SENSORS;
+    s.wrench[2] = 2.0;
+    for (i = 0; i < 30; i++) {
+        n = command(p, seq++, PEG_MODE_RUN, push, NULL, NULL, 0);
+        now += 10 * MS;
+        peg_core_receive(&c, p, n, PC, now);
+        s.pose[2] = 1.0 - 0.01 * (double)i; /* 1 mm/s down */
+        peg_core_period_done(&c, &s);
+    }
+    CHECK(c.state == PEG_RUNNING);
 }
 
 int main(int argc, char **argv)
@@ -580,6 +906,12 @@ int main(int argc, char **argv)
     test_config_maxima();
     test_units();
     test_configure();
+    test_session_rules();
+    test_stops_end_force_control();
+    test_reset_moves();
+    test_norm_clamp_and_zero_target();
+    test_robot_status();
+    test_force_scale();
     printf("%d checks, %d failed\n", peg_checks, peg_failures);
     return peg_failures == 0 ? 0 : 1;
 }

@@ -7,12 +7,18 @@
  * One datagram: act = peg_core_receive(core, data, len, from, now_ns), then
  *   PEG_DO_NOTHING  dropped (counted);
  *   PEG_DO_REPLY    apply core->reference, peg_core_reply(), send to core->reply_to;
- *   PEG_DO_MOVE     start the move to core->start_pose; when there, peg_core_move_done();
- *                   then reply as above;
+ *   PEG_DO_MOVE     (re)start the move to core->start_pose, dropping any move under way;
+ *                   when it ends, peg_core_move_done() with the pose reached (READY only
+ *                   there); then reply as above;
  *   PEG_DO_RUN      apply core->reference (the clamped target wrench) for one control
  *                   period, peg_core_period_done() with the sensors, then reply.
- * Between datagrams: peg_core_poll(core, now_ns) runs the watchdog; when it returns 1 the
- * platform applies core->reference (zero) at once. */
+ * Force control: peg_core_force_control() says whether impedance control must be on (READY,
+ * RUNNING). When it turns 0 the platform ends impedance control and holds position; it
+ * starts it only when a move has ended, before peg_core_move_done(). A platform failure
+ * (a force reference not set, impedance not started) goes in with peg_core_fault().
+ * Between datagrams: peg_core_poll(core, now_ns) runs the watchdog and the session timeout;
+ * when it returns 1 the platform applies core->reference (zero) at once. The robot's own
+ * status (e-stop, servo power, alarm) goes in with peg_core_robot_status() every tick. */
 #ifndef PEG_CORE_H
 #define PEG_CORE_H
 
@@ -42,6 +48,11 @@ typedef struct {
     double max_tilt_deg;                /* |roll|, |pitch| from the start pose while running */
     double max_measured_force_n;        /* norm of the measured force: above it, fault */
     double max_measured_torque_nm;      /* norm of the measured torque: above it, fault */
+    /* The force-control API's scale, counts per N and per N m (mpFcsSetReferenceForce and
+     * mpFcsGetForceData). 0: not set, and force control is refused (PEG_FAULT_FORCE_SCALE)
+     * unless commissioning. No default: it is the robot's, measured (docs/controller.md). */
+    double counts_per_n, counts_per_nm;
+    uint8_t commissioning;              /* the scale is provisional: force capped (limits.h) */
     uint8_t key[PEG_KEY_MAX];           /* the pre-shared key; key_len 0: no authentication */
     size_t key_len;
 } peg_config;
@@ -56,10 +67,33 @@ typedef struct {
 
 typedef enum { PEG_DO_NOTHING = 0, PEG_DO_REPLY, PEG_DO_MOVE, PEG_DO_RUN } peg_action;
 
+/* Why the controller is in FAULT (the STATE's detail while FAULT), named by peg_fault_name. */
+typedef enum {
+    PEG_FAULT_NONE = 0,
+    PEG_FAULT_WORKSPACE,         /* the tip left the guarded box */
+    PEG_FAULT_TILT,              /* roll or pitch beyond max_tilt_deg from the start pose */
+    PEG_FAULT_MEASURED_FORCE,    /* measured force norm above max_measured_force_n */
+    PEG_FAULT_MEASURED_TORQUE,   /* measured torque norm above max_measured_torque_nm */
+    PEG_FAULT_SENSOR,            /* a failed or non-finite measurement */
+    PEG_FAULT_PLATFORM,          /* the platform's own (a physics failure in a simulation) */
+    PEG_FAULT_REFERENCE,         /* the force reference could not be set */
+    PEG_FAULT_IMPEDANCE,         /* impedance control did not start */
+    PEG_FAULT_FORCE_SCALE,       /* counts_per_n / counts_per_nm not set: force control refused */
+    PEG_FAULT_IMPEDANCE_SETTING, /* an impedance coefficient outside its range */
+    PEG_FAULT_TOOL_FRAME,        /* the tool or user frame number outside its range */
+    PEG_FAULT_FORCE_DISAGREES,   /* settled, the measured Fz does not balance the reference */
+    PEG_FAULT_OFF_TARGET,        /* the move ended away from the RESET target */
+    PEG_FAULT_SERVO_OFF,         /* servo power went off with force control on or moving */
+    PEG_FAULT_ALARM,             /* the robot controller raised an alarm */
+    PEG_FAULT_MOVE,              /* the move could not be started */
+    PEG_FAULTS
+} peg_fault;
+
 typedef struct {
     uint32_t received, replies, foreign, foreign_safe_stop, not_linked, old_seq, start_link,
         start_link_refused, auth_failed, run_refused, reset_refused, refused_estop, limit_hit,
-        rate_limited, watchdog_trips, faults, session_timeouts, configure, config_refused;
+        rate_limited, watchdog_trips, faults, session_timeouts, configure, config_refused, stops_unlinked,
+        stops_untracked;
     uint32_t malformed[PEG_DECODE_REASONS];
     uint32_t modes[PEG_MODE_CONFIGURE + 1];
 } peg_counters;
@@ -67,7 +101,13 @@ typedef struct {
 typedef struct {
     peg_config cfg;
     uint8_t state;
-    uint8_t estop;                 /* set by the platform: RUN and RESET refused */
+    uint8_t estop;                 /* peg_core_robot_status: RUN and RESET refused */
+    uint8_t servo_off, alarm;      /* peg_core_robot_status */
+    uint8_t fault;                 /* peg_fault: why FAULT (the reply's detail) */
+    uint8_t sensor_fault;          /* the last reply's measurement failed */
+    uint32_t settled_periods;      /* RUN periods in a row with the tip settled (the scale check) */
+    double last_z_mm;              /* the tip's z at the last period_done */
+    double agree_ref;              /* the reference Fz the settled periods were counted under */
     uint8_t linked;
     uint8_t has_last_cmd;
     uint8_t limit_hit;             /* the last RUN was clamped or a RESET target refused */
@@ -104,9 +144,22 @@ peg_action peg_core_receive(peg_core *core, const uint8_t *data, size_t len, peg
 int peg_core_poll(peg_core *core, uint64_t now_ns);
 /* The monotonic time (ns) the watchdog trips if no command comes; 0 when it is not armed. */
 uint64_t peg_core_watchdog_deadline(const peg_core *core);
-void peg_core_move_done(peg_core *core);
-/* After a RUN's period: the workspace box, the tilt limit and the measured-force stop. */
+/* The move of the last RESET ended at pose (mm, deg): READY when within PEG_AT_START_MM /
+ * _DEG of the target, else FAULT (PEG_FAULT_OFF_TARGET). Ignored unless MOVING. */
+void peg_core_move_done(peg_core *core, const double pose[6]);
+/* Whether impedance control must be on now (READY, RUNNING): 0 means off, position held. */
+int peg_core_force_control(const peg_core *core);
+/* A platform failure: zero reference, FAULT latched with the reason (until RESET). */
+void peg_core_fault(peg_core *core, peg_fault why);
+/* The robot's status, every tick: an e-stop holds and latches SAFE_STOPPED; servo power off or
+ * an alarm while moving or under force control holds and latches FAULT. All are reported in
+ * every reply, and RUN and RESET are refused while any is set. */
+void peg_core_robot_status(peg_core *core, int estop, int servo_on, int alarm);
+/* After each period under force control (READY, RUNNING): the workspace box, the tilt limit,
+ * the measured-force stop and, running, the force-scale check. */
 void peg_core_period_done(peg_core *core, const peg_sensors *s);
+/* The name of a fault ("workspace", "tilt", ..., "force_scale", ...); "?" when unknown. */
+const char *peg_fault_name(unsigned fault);
 /* The STATE answering the pending command, into out[0..cap); returns its size (212) or 0. */
 size_t peg_core_reply(peg_core *core, const peg_sensors *s, uint64_t now_ns, uint8_t *out, size_t cap);
 /* The settings a CONFIGURE carries, in order (its wrench slots 0-5, then start-pose slots 0-3). */

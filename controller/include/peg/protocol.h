@@ -57,9 +57,13 @@ enum peg_status_flag {
     PEG_STATUS_REFUSED = 64u,
     PEG_STATUS_AUTH_REQUIRED = 128u,
     PEG_STATUS_AUTH_FAILED = 256u,
-    PEG_STATUS_CONFIG_REFUSED = 512u
+    PEG_STATUS_CONFIG_REFUSED = 512u,
+    PEG_STATUS_SENSOR_FAULT = 1024u,  /* this reply's pose and wrench are not measurements (zeros) */
+    PEG_STATUS_SERVO_OFF = 2048u,     /* the robot's servo power is off */
+    PEG_STATUS_ALARM = 4096u,         /* the robot controller has an alarm */
+    PEG_STATUS_COMMISSIONING = 8192u  /* a provisional force scale: force capped (docs/controller.md) */
 };
-#define PEG_STATUS_ALL 0x3FFu
+#define PEG_STATUS_ALL 0x3FFFu
 
 /* Why a datagram was dropped: the reasons of peg_torchrl.robot.protocol.REASONS, in order. */
 typedef enum {
@@ -92,7 +96,8 @@ typedef struct {
     uint64_t t_send_ns;
     uint64_t t_echo_ns;
     uint8_t state;
-    uint8_t detail;  /* with CONFIG_REFUSED: the 1-based index of the refused setting */
+    uint8_t detail;  /* with CONFIG_REFUSED: the 1-based index of the refused setting; in FAULT:
+                      * why (peg_fault of peg/core.h) */
     uint32_t status;
     uint32_t period_us;
     uint32_t session;
