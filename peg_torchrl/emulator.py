@@ -2,20 +2,36 @@
 
 :class:`RobotEmulator` does what the MotoPlus program on the YRC1000 does (``docs/protocol.md``):
 
-- ``START_LINK`` (from ``peer_host``) binds the link to the sender's address and port
-  (later packets from any other address are dropped and counted, except a new
-  ``START_LINK``, which takes the link over: a restarted PC) and resets the command
-  sequence tracking;
+- ``START_LINK`` (from ``peer_host``) binds the link to the sender's address and port and
+  resets the command sequence tracking. The session is the owner's until it has been
+  silent (no accepted command) for ``session_timeout_s``, whatever the state: meanwhile
+  another sender's ``START_LINK`` is answered ``REFUSED`` and its other commands are
+  dropped (``foreign``), and the owner's own ``START_LINK`` obeys the sequence rule (a
+  replayed or duplicated one is dropped, ``old_seq``). After the lapse (or a
+  ``STOP_LINK``) any sender of ``peer_host`` may link, with any sequence number;
 - ``RESET`` puts the peg at the start pose in the packet (the simulated move is instant;
-  a robot moves there and reports ``MOVING`` until it arrives), at rest, springs centred;
+  a robot moves there and reports ``MOVING`` until it arrives), at rest, springs centred.
+  A target outside the controller's box, tilted beyond its ``max_tilt_deg`` (10°, roll
+  and pitch) or turned beyond 90° (yaw) is refused (``LIMIT_HIT``, no move);
 - ``RUN`` applies the target wrench for exactly one control period, through the same
   compliant controller and physics substeps as the simulated env, then replies with the
-  resulting state: on a perfect link the hardware env reproduces the simulated trajectory;
-- ``HOLD``/``SAFE_STOP`` hold position with zero wrench (safe-stop latches until ``RESET``);
+  resulting state: on a perfect link the hardware env reproduces the simulated trajectory.
+  The force vector is scaled down to a norm of ``robot_max_force_n`` and the torque vector
+  to ``robot_max_torque_nm`` (direction kept, ``LIMIT_HIT``);
+- ``HOLD`` holds position with zero wrench; ``SAFE_STOP`` too, and latches until
+  ``RESET``. A SAFE_STOP is honoured from any sender of ``peer_host``, linked or not, with
+  any sequence number, tagged or not, and answered to its sender; it moves the sequence
+  state only when it is the owner's, authentic and newer (counted ``foreign_safe_stop``,
+  ``stops_unlinked``, ``stops_untracked`` otherwise);
 - the watchdog: with no command for ``watchdog_periods`` periods while running, hold
-  position, zero the commanded wrench and refuse ``RUN`` until ``RESET``;
+  position, zero the commanded wrench and refuse ``RUN`` until ``RESET``; the session
+  timeout (never shorter than the watchdog time) zeroes it too;
 - an emergency stop (:meth:`RobotEmulator.press_estop`, SIGUSR1 to the process toggles
-  it): ``ESTOP`` in every reply, ``RUN`` and ``RESET`` refused until released;
+  it): the wrench zeroed at once and, when READY or RUNNING, SAFE_STOPPED latched;
+  ``ESTOP`` in every reply, ``RUN`` and ``RESET`` refused until released;
+- faults: a FAULT reply's ``detail`` names why (:data:`~peg_torchrl.robot.protocol.FAULT_REASONS`):
+  ``platform`` for a physics failure; a non-finite sensor reading is ``sensor``, and that
+  reply carries ``SENSOR_FAULT`` with zeros for the pose and the wrench;
 - with ``auth_key_file``, commands whose authentication tag is missing or wrong are
   dropped (``auth_failed``), a SAFE_STOP excepted; every accepted START_LINK starts a new
   session number, sent in every reply, that the tags cover.
@@ -49,8 +65,10 @@ from peg_torchrl.envs.cell import episode_key
 from peg_torchrl.envs.config import SimTaskConfig, TaskConfig
 from peg_torchrl.robot.auth import load_key, tag_valid
 from peg_torchrl.robot.config import (
+    CONTROLLER_MAXIMA,
     GP8_RATED_FORCE_N,
     GP8_RATED_TORQUE_NM,
+    MAX_START_YAW_DEG,
     check_host,
     check_port,
     controller_limits_problem,
@@ -58,6 +76,7 @@ from peg_torchrl.robot.config import (
 )
 from peg_torchrl.robot.protocol import (
     CONFIG_FIELDS,
+    FAULT_REASONS,
     RECEIVE_BUDGET,
     ZERO6,
     Command,
@@ -98,6 +117,8 @@ def _arrival_ns(ancillary, fallback_ns: int) -> int:
 WAKE_EARLY_S = 0.001
 _RUNNABLE = (ControllerState.READY, ControllerState.RUNNING)
 _LATCHED = (ControllerState.WATCHDOG_HOLD, ControllerState.SAFE_STOPPED, ControllerState.FAULT)
+_FAULT_SENSOR = FAULT_REASONS.index("sensor")
+_FAULT_PLATFORM = FAULT_REASONS.index("platform")
 
 
 @dataclass
@@ -107,9 +128,13 @@ class EmulatorConfig:
     ``host``/``port``: where it listens (port 0: a free port). ``peer_host``: the only
     IPv4 address commands are taken from (``None``: any). ``watchdog_periods``: periods
     without a command after which a running controller holds. ``robot_max_force_n`` /
-    ``robot_max_torque_nm``: the controller's own wrench limits (a larger command is
-    clamped and flagged ``LIMIT_HIT``). ``session_timeout_s``: a linked PC silent this
-    long is forgotten (another may then START_LINK). ``auth_key_file``: the pre-shared key
+    ``robot_max_torque_nm``: the controller's own limits on the norms of the applied force
+    and torque vectors (a larger command is scaled down, its direction kept, and flagged
+    ``LIMIT_HIT``). ``session_timeout_s``: a linked PC silent this long (no accepted
+    command) is forgotten, the wrench zeroed (another may then START_LINK); until then the
+    session is its own whatever the state. It may not be shorter than the watchdog time
+    (``watchdog_periods`` control periods: :meth:`check_session_timeout`, refused when the
+    emulator starts). ``auth_key_file``: the pre-shared key
     every command must be authenticated with (``docs/protocol.md``, "Authentication";
     ``None``: commands are not authenticated). ``reply_delay_s``: each answer leaves this
     long after its command arrived (a controller that reports at the end of its servo tick;
@@ -134,9 +159,22 @@ class EmulatorConfig:
     reply_delay_s: float = bounded(0.0, ge=0, unit="s", note="after the command arrived")
     cell_seed: int = bounded(0, ge=0, lt=2**63, integer=True)
 
-    def reset_target_outside(self, pose) -> Optional[str]:
-        """Why a RESET target (tip pose, hole frame) lies outside the controller's box, or None."""
-        return outside_box(pose, self.workspace_xy_mm, self.workspace_z_min_mm, self.workspace_z_max_mm)
+    def reset_target_outside(self, pose, max_tilt_deg: float = CONTROLLER_MAXIMA["max_tilt_deg"]
+                             ) -> Optional[str]:
+        """Why a RESET target (tip pose, hole frame) lies outside the controller's box, or None:
+        x, y, z in the box, ``|roll|, |pitch| <= max_tilt_deg`` and ``|yaw| <=``
+        :data:`~peg_torchrl.robot.config.MAX_START_YAW_DEG` (from the taught orientation)."""
+        return outside_box(pose, self.workspace_xy_mm, self.workspace_z_min_mm, self.workspace_z_max_mm,
+                           tilt_deg=max_tilt_deg, yaw_deg=MAX_START_YAW_DEG)
+
+    def check_session_timeout(self, period_s: float) -> None:
+        """Refuse a ``session_timeout_s`` shorter than the watchdog time (``watchdog_periods``
+        periods of ``period_s``): a session would lapse, and another sender could link,
+        before the controller's watchdog had held the robot."""
+        watchdog_s = self.watchdog_periods * period_s
+        require(self.session_timeout_s >= watchdog_s - 1e-12, "session_timeout_s", self.session_timeout_s,
+                f">= the watchdog time, watchdog_periods={self.watchdog_periods} x {period_s * 1e3:g} ms "
+                f"= {watchdog_s:g} s")
 
     def __post_init__(self) -> None:
         check_host("host", self.host)
@@ -192,6 +230,7 @@ class RobotEmulator(Serving):
         # a copy: CONFIGURE changes this emulator's limits, never the caller's config
         self.config = replace(config) if config is not None else EmulatorConfig()
         check_cell_latency(sim, self.config.watchdog_periods)
+        self.config.check_session_timeout(sim.episode.control_timestep_s)
         self.env = load(config=self.task_config)
         self.physics = self.env.physics
         self.task = self.env.task
@@ -205,6 +244,11 @@ class RobotEmulator(Serving):
         self.peer: Optional[tuple] = None
         self.steps = 0
         self.max_abs_applied = [0.0] * 6  #: largest |component| of an applied wrench (N, N·m)
+        self.max_applied_force_norm_n = 0.0  #: largest norm of an applied force vector (N)
+        self.max_applied_torque_norm_nm = 0.0  #: largest norm of an applied torque vector (N·m)
+        self.fault = 0  #: why FAULT (an index of FAULT_REASONS; the replies' detail), 0 otherwise
+        self._sensor_fault = False  #: the last reading was not finite (SENSOR_FAULT, zeros sent)
+        self._max_tilt_deg = CONTROLLER_MAXIMA["max_tilt_deg"]  #: CONFIGURE's, bounds RESET targets
         self._seq = 0
         self._last_cmd_seq = -1
         self._limit_hit = False
@@ -232,8 +276,8 @@ class RobotEmulator(Serving):
         with self.physics.reset_context():  # a defined pose before the first RESET
             self.task.start_episode(self.physics, [0.0, 0.0, self.task_config.start.height_mm, 0, 0, 0],
                                     cell_key=episode_key(self.config.cell_seed, 0))
-        self._reading = self.task.readings(self.physics)  #: the sensors' last reading (pose, wrench)
         self._reference = list(ZERO6)  #: the wrench the controller applies (its reference), N, N·m
+        self._read()  #: self._reading: the sensors' last reading (pose, wrench)
 
     @property
     def address(self) -> tuple[str, int]:
@@ -277,8 +321,10 @@ class RobotEmulator(Serving):
             log.warning("emulator: watchdog: no command for %.1f ms: holding, wrench zeroed",
                         (now - last) / 1e6)
         if self.peer is not None and now - last >= self.config.session_timeout_s * 1e9:
-            log.info("emulator: link from %s:%d timed out", *self.peer)
+            log.info("emulator: link from %s:%d timed out: holding, wrench zeroed", *self.peer)
             self.peer = None
+            self.counts["session_timeouts"] += 1
+            self._zero_wrench()
             if self.state not in _LATCHED:
                 self.state = ControllerState.IDLE
 
@@ -314,25 +360,28 @@ class RobotEmulator(Serving):
         except PacketError as e:
             c["foreign" if self.peer is not None and addr != self.peer else f"malformed_{e.reason}"] += 1
             return
-        if self.key is not None and cmd.mode != Mode.SAFE_STOP and not tag_valid(
-                self.key, 0 if cmd.mode == Mode.START_LINK else self.session, data):
+        authentic = self.key is None or tag_valid(
+            self.key, 0 if cmd.mode == Mode.START_LINK else self.session, data)
+        if cmd.mode == Mode.SAFE_STOP:  # stopping is always allowed: any sender, seq, tag
+            self._safe_stop(cmd, addr, authentic)
+            return
+        if not authentic:
             c["auth_failed"] += 1  # missing or wrong tag: not from the key's holder, or a replay
             if cmd.mode == Mode.START_LINK:
                 self._reply(cmd, addr, Status.REFUSED | Status.AUTH_FAILED)
             return
         if self.peer is not None and addr != self.peer:
-            if cmd.mode == Mode.SAFE_STOP:  # stopping is always allowed, from any sender
-                c["foreign_safe_stop"] += 1
-                self._apply(cmd)
-                self._reply(cmd, addr)
-                return
             if cmd.mode != Mode.START_LINK:
                 c["foreign"] += 1  # a live session's commands come from its owner only
                 return
             if self._session_live():
-                c["start_link_refused"] += 1  # the owner has not been silent for the watchdog time
+                c["start_link_refused"] += 1  # the owner has not been silent for the session timeout
                 self._reply(cmd, addr, Status.REFUSED)
                 return
+        elif (cmd.mode == Mode.START_LINK and self.peer is not None and self._session_live()
+              and not seq_newer(cmd.seq, self._last_cmd_seq)):
+            c["old_seq"] += 1  # the owner's START_LINK replayed or duplicated: never re-keys the session
+            return
         if cmd.mode == Mode.START_LINK:
             self.peer = addr
             self.session = secrets.randbits(32) or 1  # never 0: 0 is the tag's session of START_LINK
@@ -359,11 +408,29 @@ class RobotEmulator(Serving):
         self.events.last_command_ns = time.monotonic_ns()
         self._reply(cmd, addr)
 
+    def _safe_stop(self, cmd: Command, addr, authentic: bool) -> None:
+        """A SAFE_STOP from any sender of the PC address, linked or not, any seq, tagged or
+        not: honoured and answered to its sender. Only the owner's, authentic and newer,
+        moves the sequence state (its seq, the time of the last accepted command)."""
+        c = self.counts
+        if self.peer is None:
+            c["stops_unlinked"] += 1
+        elif addr != self.peer:
+            c["foreign_safe_stop"] += 1
+        elif authentic and seq_newer(cmd.seq, self._last_cmd_seq):
+            self._last_cmd_seq = cmd.seq
+            self.events.last_command_ns = time.monotonic_ns()
+        else:
+            c["stops_untracked"] += 1  # the owner's, but old or untagged: no sequence state moves
+        self._apply(cmd)
+        self._reply(cmd, addr)
+
     def _configure(self, cmd: Command) -> int:
         """Apply the limits of a CONFIGURE (0), or refuse them: the 1-based index of the first
         setting outside the controller's maxima, nothing changed. The emulator models the
-        force and torque clamps and the RESET box; the rate, tilt and measured-force limits
-        are the compiled controller's (controller/)."""
+        force and torque clamps and the RESET box (``max_tilt_deg`` bounds a target's roll and
+        pitch); the rate limits, the running tilt and measured-force stops are the compiled
+        controller's (controller/)."""
         c = self.counts
         c["configure"] += 1
         values = config_values(cmd)
@@ -378,13 +445,17 @@ class RobotEmulator(Serving):
         cfg.workspace_xy_mm = values["workspace_xy_mm"]
         cfg.workspace_z_min_mm = values["workspace_z_min_mm"]
         cfg.workspace_z_max_mm = values["workspace_z_max_mm"]
+        self._max_tilt_deg = values["max_tilt_deg"]
         return 0
 
     def press_estop(self) -> None:
-        """Press the emulated emergency stop: hold, zero wrench, refuse RUN and RESET, and
+        """Press the emulated emergency stop: hold, zero the reference at once, latch
+        SAFE_STOPPED when under force control (READY, RUNNING), refuse RUN and RESET, and
         report ``ESTOP`` until :meth:`release_estop` (an operator on a real robot)."""
         self.estop = True
         self._zero_wrench()
+        if self.state in _RUNNABLE:
+            self.state = ControllerState.SAFE_STOPPED
         log.warning("emulator: EMERGENCY STOP pressed")
 
     def release_estop(self) -> None:
@@ -399,24 +470,27 @@ class RobotEmulator(Serving):
         if self.estop and cmd.mode in (Mode.RESET, Mode.RUN):
             c["refused_estop"] += 1
             return
-        if cmd.mode == Mode.RESET and self.config.reset_target_outside(cmd.start_pose) is not None:
+        outside = self.config.reset_target_outside(cmd.start_pose, self._max_tilt_deg) \
+            if cmd.mode == Mode.RESET else None
+        if outside is not None:
             c["reset_refused"] += 1  # never moves there: holds, LIMIT_HIT in the reply
             self._zero_wrench()
             self._limit_hit = True
             if self.state not in _LATCHED:
                 self.state = ControllerState.HOLDING
-            log.warning("emulator: RESET target %s outside the controller's box: refused",
-                        list(cmd.start_pose))
+            log.warning("emulator: RESET target %s refused: %s", list(cmd.start_pose), outside)
         elif cmd.mode == Mode.RESET:
             with self.physics.reset_context():
                 self.task.start_episode(self.physics, cmd.start_pose,
                                         cell_key=episode_key(self.config.cell_seed, self.episodes))
             self.episodes += 1
-            self._reading = self.task.readings(self.physics)
             self._reference = list(ZERO6)
             self.steps = 0
             self._limit_hit = False
+            self.fault = 0
             self.state = ControllerState.READY
+            if self._read():
+                self._fault(_FAULT_SENSOR)
         elif cmd.mode == Mode.RUN:
             if self.state not in _RUNNABLE:
                 c["run_refused"] += 1
@@ -448,25 +522,53 @@ class RobotEmulator(Serving):
         self.physics.set_wrench_command(ZERO6)
         self._reference = list(ZERO6)
 
+    def _read(self) -> bool:
+        """Read the sensors into ``_reading``; True when the reading failed (a non-finite
+        value): then ``_reading`` is zeros and the replies carry ``SENSOR_FAULT``."""
+        pose, wrench = self.task.readings(self.physics)
+        self._sensor_fault = not all(math.isfinite(v) for v in (*pose, *wrench))
+        self._reading = (ZERO6, ZERO6) if self._sensor_fault else (pose, wrench)
+        return self._sensor_fault
+
+    def _fault(self, why: int) -> None:
+        """Hold with zero wrench and latch FAULT, ``why`` an index of FAULT_REASONS (until RESET)."""
+        self._zero_wrench()
+        if self.state != ControllerState.FAULT:
+            self.counts["faults"] += 1
+            log.warning("emulator: controller fault (%s): holding, wrench zeroed", FAULT_REASONS[why])
+        self.fault = why
+        self.state = ControllerState.FAULT
+
+    @staticmethod
+    def _norm_clamp(v: list, limit: float) -> tuple[list, bool]:
+        """``v`` scaled down to the norm ``limit`` (its direction kept) when longer; whether it was."""
+        norm = math.sqrt(sum(x * x for x in v))
+        if norm <= limit:
+            return v, False
+        return [x * (limit / norm) for x in v], True
+
     def _run(self, wrench) -> None:
         """One control period with ``wrench``, exactly as the simulated env steps."""
-        fmax, tmax = self.config.robot_max_force_n, self.config.robot_max_torque_nm
-        limits = (fmax, fmax, fmax, tmax, tmax, tmax)
-        clamped = [min(max(w, -m), m) for w, m in zip(wrench, limits)]
-        self._limit_hit = clamped != list(wrench)
+        force, f_hit = self._norm_clamp(list(wrench[:3]), self.config.robot_max_force_n)
+        torque, t_hit = self._norm_clamp(list(wrench[3:]), self.config.robot_max_torque_nm)
+        clamped = force + torque
+        self._limit_hit = f_hit or t_hit
         if self._limit_hit:
             self.counts["limit_hit"] += 1
         self.task.apply_command(self.physics, clamped)
         self._reference = clamped  # reported as applied (a cell's latency and lag act after it)
         self.max_abs_applied = [max(m, abs(w)) for m, w in zip(self.max_abs_applied, clamped)]
+        self.max_applied_force_norm_n = max(self.max_applied_force_norm_n, math.hypot(*force))
+        self.max_applied_torque_norm_nm = max(self.max_applied_torque_norm_nm, math.hypot(*torque))
         self.physics.step(self.n_substeps)
         self.task.after_step(self.physics)
-        self._reading = self.task.readings(self.physics)
         self.steps += 1
-        self.state = ControllerState.FAULT if self.task.physics_error else ControllerState.RUNNING
-        if self.task.physics_error:
-            log.warning("emulator: controller fault (physics failure or penetration %.2f µm)",
-                        self.task.penetration_um)
+        self.state = ControllerState.RUNNING
+        if self._read():
+            self._fault(_FAULT_SENSOR)
+        elif self.task.physics_error:
+            log.warning("emulator: physics failure or penetration %.2f µm", self.task.penetration_um)
+            self._fault(_FAULT_PLATFORM)
 
     def _status(self) -> Status:
         s = Status.ESTOP if self.estop else Status.NONE
@@ -482,13 +584,15 @@ class RobotEmulator(Serving):
             s |= Status.AT_START
         if self.state == ControllerState.SAFE_STOPPED:
             s |= Status.SAFE_STOPPED
+        if self._sensor_fault:
+            s |= Status.SENSOR_FAULT
         return s
 
     def _session_live(self) -> bool:
-        """Whether the linked PC has sent an accepted command within the watchdog time: its
-        session is its own until then (a newcomer's START_LINK is refused)."""
+        """Whether the linked PC has had a command accepted within ``session_timeout_s``: its
+        session is its own until then, whatever the state (a newcomer's START_LINK is refused)."""
         last = self.events.last_command_ns
-        return last is not None and time.monotonic_ns() - last < self.watchdog_ns
+        return last is not None and time.monotonic_ns() - last < self.config.session_timeout_s * 1e9
 
     def _reply(self, cmd: Command, addr, extra: Status = Status.NONE, detail: int = 0) -> None:
         self._seq = next_seq(self._seq)
@@ -496,7 +600,9 @@ class RobotEmulator(Serving):
         values = [*pose, *wrench, *self._reference, self.task.penetration_um]
         if not all(math.isfinite(v) for v in values):  # a failed simulation: report a fault
             values = [v if math.isfinite(v) else 0.0 for v in values]
-            self.state = ControllerState.FAULT
+            self._fault(_FAULT_PLATFORM)
+        if self.state == ControllerState.FAULT and not detail:
+            detail = self.fault
         st = State(seq=self._seq, echo_seq=cmd.seq, state=self.state, status=self._status() | extra,
                    pose=values[:6], wrench=values[6:12], applied_wrench=values[12:18],
                    period_us=self.period_us, time_ns=int(round(self.steps * self.period_s * 1e9)),
@@ -617,6 +723,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     logging.basicConfig(level=app.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         check_cell_latency(task, emu_cfg.watchdog_periods)
+        emu_cfg.check_session_timeout(task.episode.control_timestep_s)
     except ValueError as e:
         print(f"peg-robot-emulator: {e}", file=sys.stderr)
         return 2

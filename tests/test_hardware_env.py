@@ -508,11 +508,12 @@ def test_a_flood_of_junk_cannot_hold_the_emulators_watchdog():
 
 def test_one_session_owner_a_newcomer_is_refused_and_any_sender_may_stop():
     """A second local sender mid-episode: its START_LINK is refused with REFUSED (readable),
-    its RUN at -100 N is dropped, the owner's RUNs go on; its SAFE_STOP is honoured; once
-    the owner has been silent for the watchdog time the newcomer may link."""
+    its RUN at -100 N is dropped, the owner's RUNs go on; its SAFE_STOP is honoured (and the
+    session stays the owner's); once the owner has been silent for the session timeout the
+    newcomer may link."""
     from peg_torchrl.robot import ControllerLink, ControllerRefused, LinkConfig
 
-    config = EmulatorConfig(port=0, watchdog_periods=20)  # a 200 ms session window
+    config = EmulatorConfig(port=0, watchdog_periods=20, session_timeout_s=0.2)  # a 200 ms session window
     with RobotEmulator(task_config(), config) as emu:
         owner = ControllerLink("127.0.0.1", emu.address[1], 0.01, LinkConfig(**LOOSE))
         newcomer = ControllerLink("127.0.0.1", emu.address[1], 0.01,
@@ -534,7 +535,7 @@ def test_one_session_owner_a_newcomer_is_refused_and_any_sender_may_stop():
             time.sleep(0.05)
             raw.close()
             assert emu.state == ControllerState.SAFE_STOPPED and emu.counts["foreign_safe_stop"] == 1
-            time.sleep(0.3)  # the owner silent for more than the watchdog time
+            time.sleep(0.3)  # the owner silent for more than the session timeout
             assert newcomer.start().state != ControllerState.RUNNING  # linked now
 
 

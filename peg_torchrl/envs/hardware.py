@@ -14,7 +14,12 @@ Observations: ``pose`` (mm, deg) and ``wrench`` (N, N·m) as the controller repo
 ``depth`` = max(0, -z) (mm); ``commanded_wrench`` the wrench sent this step (after the
 safety filter); ``penetration_um`` the emulator's diagnostic (0 from a real controller);
 ``physics_error`` 1.0 when the controller reported a fault or the PC stopped the robot for
-safety (the episode then ends, truncated, as a physics error ends a simulated one).
+safety (the episode then ends, truncated, as a physics error ends a simulated one). Only the
+controller's own stops of an episode (:data:`EPISODE_FAULTS`: its box, tilt and
+measured-force stops, a physics failure) end it so; any other FAULT reason (the sensor, the
+robot's servo power or alarm, the force scale, the impedance settings, a move off target),
+and any reply with ``SENSOR_FAULT`` (its pose and wrench are not measurements), raise
+``ControllerRefused`` naming the reason and what to check.
 """
 
 from __future__ import annotations
@@ -35,12 +40,17 @@ from peg_torchrl.envs.contract import EpisodeRules, depth_mm, raw_observation, s
 from peg_torchrl.envs.factory import ENV_BOUNDS, TaskEnvConfig, build_task_env
 from peg_torchrl.envs.specs import make_specs
 from peg_torchrl.robot.config import ControllerLimits, LinkConfig, SafetyConfig
-from peg_torchrl.robot.link import ControllerLink, ControllerRefused, LinkLost
+from peg_torchrl.robot.link import ControllerLink, ControllerRefused, LinkLost, fault_message, fault_reason_of
 from peg_torchrl.robot.protocol import ControllerState, Mode, State, Status
 from peg_torchrl.robot.safety import SafetyFilter, SafetyStop
 from peg_torchrl.schema import signature_config
 
 log = logging.getLogger("peg_torchrl.hardware.env")
+
+#: The controller's own stops of an episode (its reason in a FAULT reply): the episode ends as
+#: a physics error ends a simulated one; any other reason (a sensor, the robot's servo power or
+#: alarm, the force scale or the impedance settings, a move off target) raises ControllerRefused.
+EPISODE_FAULTS = ("none", "workspace", "tilt", "measured_force", "measured_torque", "platform")
 
 class HardwareEnv(EnvBase):
     """The peg-in-hole task on the robot (or the emulator) through the UDP link.
@@ -97,6 +107,16 @@ class HardwareEnv(EnvBase):
             raise LinkLost(f"the controller's watchdog tripped during {what} (no command reached it within "
                            "its watchdog time, 3 periods on the emulator): it holds; safe-stop sent")
 
+    @staticmethod
+    def _check_fault(st: State, episode: bool) -> None:
+        """Raise :class:`ControllerRefused` naming the reason (:func:`fault_message`) when the
+        reply ``st`` reports a fault, but for one of :data:`EPISODE_FAULTS` in an episode
+        (which ends it). A ``SENSOR_FAULT`` reply always raises: its pose and wrench are not
+        measurements, never an observation."""
+        reason = fault_reason_of(st)
+        if reason is not None and not (episode and reason in EPISODE_FAULTS):
+            raise ControllerRefused(fault_message(st))
+
     def _move_to_start(self, pose: list) -> State:
         outside = self.safety.config.pose_outside(pose)
         if outside is not None:  # a RESET is a planned motion: never outside the guarded box
@@ -114,6 +134,7 @@ class HardwareEnv(EnvBase):
                 raise ControllerRefused(f"the controller refused the RESET target {target} (mm, deg) as "
                                         "outside its own limits (LIMIT_HIT): check env.task.start against "
                                         "the cell; safe-stop sent")
+            self._check_fault(st, episode=False)
             if st.state == ControllerState.READY and st.status & Status.AT_START:
                 return st
             if time.monotonic() > deadline:
@@ -189,19 +210,24 @@ class HardwareEnv(EnvBase):
         if stopped is None:
             st = self.link.exchange(Mode.RUN, sent)
             self._check_reply(st, "the episode")
+            self._check_fault(st, episode=True)
             if st.state not in (ControllerState.RUNNING, ControllerState.FAULT):
                 raise ControllerRefused(f"the controller refused RUN (state {st.state.name}, status "
                                         f"{st.status!r}); reset to re-arm it")
-            try:  # the controller's own warnings stop the PC too
-                self.safety.check_reply(sent, st.applied_wrench, bool(st.status & Status.LIMIT_HIT))
-            except SafetyStop as e:
-                self.link.safe_stop()
-                self.safety_stops.append(str(e))
-                stopped = str(e)
+            # the controller's own warnings stop the PC too (in FAULT it already holds, its
+            # applied wrench zeroed)
+            if st.state != ControllerState.FAULT and not st.status & Status.FAULT:
+                try:
+                    self.safety.check_reply(sent, st.applied_wrench, bool(st.status & Status.LIMIT_HIT))
+                except SafetyStop as e:
+                    self.link.safe_stop()
+                    self.safety_stops.append(str(e))
+                    stopped = str(e)
         fault = stopped is not None or bool(st.status & Status.FAULT) or st.state == ControllerState.FAULT
         if fault and stopped is None:
             self.controller_faults += 1
-            log.warning("hardware env: controller fault at step %d: the episode ends", self._steps + 1)
+            log.warning("hardware env: controller fault (%s) at step %d: the episode ends",
+                        fault_reason_of(st), self._steps + 1)
         self._state = st
         self._steps += 1
         rules = self.rules

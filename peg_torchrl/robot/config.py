@@ -153,19 +153,31 @@ class LinkConfig:
         validate(self, "link")
 
 
-def outside_box(pose, xy_mm: float, z_min_mm: float, z_max_mm: float, prefix: str = "") -> Optional[str]:
+#: The largest yaw of a RESET target from the taught nominal orientation, deg (the C
+#: controller's PEG_MAX_START_YAW_DEG; its roll and pitch are bounded by ``max_tilt_deg``).
+MAX_START_YAW_DEG = 90.0
+
+
+def outside_box(pose, xy_mm: float, z_min_mm: float, z_max_mm: float, prefix: str = "",
+                tilt_deg: Optional[float] = None, yaw_deg: Optional[float] = None) -> Optional[str]:
     """Why a tip pose ``[x, y, z (mm), roll, pitch, yaw (deg)]`` lies outside the box x, y in
     ``±xy_mm``, z in [``z_min_mm``, ``z_max_mm``] (its settings named ``<prefix>workspace_*``),
-    or ``None`` inside it; non-finite values are outside. The PC's safety workspace and the
-    controller's own guarded box both use it."""
+    or ``None`` inside it; non-finite values are outside. With ``tilt_deg`` (``yaw_deg``), a
+    roll or pitch beyond ``±tilt_deg`` (a yaw beyond ``±yaw_deg``) is outside too: the
+    orientation bound of a RESET target. The PC's safety workspace and the controller's own
+    guarded box both use it."""
     if len(pose) != 6 or not all(math.isfinite(v) for v in pose):
         return f"pose {list(pose)} is not 6 finite values"
-    x, y, z = pose[:3]
+    x, y, z, roll, pitch, yaw = pose
     if abs(x) > xy_mm or abs(y) > xy_mm:
         return f"x, y = ({x:g}, {y:g}) mm lie outside {prefix}workspace_xy_mm=±{xy_mm:g} mm"
     if not z_min_mm <= z <= z_max_mm:
         return (f"z = {z:g} mm lies outside [{prefix}workspace_z_min_mm={z_min_mm:g}, "
                 f"{prefix}workspace_z_max_mm={z_max_mm:g}] mm")
+    if tilt_deg is not None and (abs(roll) > tilt_deg or abs(pitch) > tilt_deg):
+        return f"roll, pitch = ({roll:g}, {pitch:g}) deg lie outside {prefix}max_tilt_deg=±{tilt_deg:g} deg"
+    if yaw_deg is not None and abs(yaw) > yaw_deg:
+        return f"yaw = {yaw:g} deg lies outside ±{yaw_deg:g} deg of the taught orientation"
     return None
 
 

@@ -21,6 +21,11 @@ Authentication (``link.auth_key_file``): every command carries a truncated HMAC 
 pre-shared key over the command and the session number the controller sent with its
 answer to START_LINK; a controller that does not say it checks them is refused.
 
+Faults: :func:`fault_message` turns a reply in FAULT (its ``detail`` the reason), with
+``SENSOR_FAULT``, or with the robot's servo power off or an alarm, into the one-line error
+the env raises, naming what to check. A controller reporting ``COMMISSIONING`` (a
+provisional force scale) is logged once per link.
+
 Standard library only (no MuJoCo, no torch).
 """
 
@@ -47,6 +52,7 @@ from peg_torchrl.robot.protocol import (
     RECEIVE_BUDGET,
     ZERO6,
     Command,
+    ControllerState,
     Mode,
     PacketError,
     PacketType,
@@ -55,6 +61,7 @@ from peg_torchrl.robot.protocol import (
     configure_command_values,
     decode,
     encode_command,
+    fault_reason,
     next_seq,
     seq_newer,
 )
@@ -84,7 +91,73 @@ REPLY_TIMEOUT_PERIODS = 1.5
 
 class ControllerRefused(LinkError):
     """The controller answered, but not as asked (a mismatched control period, an e-stop,
-    a move to the start pose that did not finish in time)."""
+    a move to the start pose that did not finish in time, a FAULT naming its reason)."""
+
+
+_FORCE_UNITS = 'docs/controller.md, "Force units"'
+#: What the PC says of a FAULT, by reason (:data:`~peg_torchrl.robot.protocol.FAULT_REASONS`):
+#: what happened, then what to check. :func:`fault_message` makes it one line.
+FAULT_ADVICE = {
+    "workspace": "stopped: the tip left its guarded box (env.controller.workspace_*): check the start "
+                 "pose and the policy's forces",
+    "tilt": "stopped: the tip tilted beyond its max_tilt_deg from the start pose (env.controller."
+            "max_tilt_deg): check the peg's grip and the policy's torques",
+    "measured_force": "stopped: the wrist sensor measured a force above its max_measured_force_n "
+                      "(env.controller.max_measured_force_n): check for a jam or a collision",
+    "measured_torque": "stopped: the wrist sensor measured a torque above its max_measured_torque_nm "
+                       "(env.controller.max_measured_torque_nm): check for a jam or a collision",
+    "sensor": "stopped: a measurement failed (SENSOR_FAULT: the wrist force/torque sensor or the robot's "
+              "position read failed or gave a non-finite value): check the sensor, its cable and the "
+              "controller's log",
+    "platform": "stopped on a fault of its platform (a physics failure in a simulation; on a robot the "
+                "controller's own): see the controller's log",
+    "reference": "could not set the force reference (mpFcsSetReferenceForce failed): check the force-"
+                 "control option and the controller's log",
+    "impedance": "could not start impedance control (mpFcsStartImp failed): check the force-control "
+                 "option, tool 1 and user frame 1, and the controller's log",
+    "force_scale": "refused force control: its force scale is not set (controller setting counts_per_n / "
+                   f"PEG_FCS_COUNTS_PER_N): measure it in commissioning mode ({_FORCE_UNITS})",
+    "impedance_setting": "refused force control: an impedance coefficient is outside its range (controller "
+                         "settings PEG_IMP_M, PEG_IMP_D, PEG_IMP_K): check them (docs/controller.md)",
+    "tool_frame": "refused force control: its tool or user frame number is outside its range: teach the "
+                  "peg tip as tool 1 and the hole frame as user frame 1 (docs/controller.md)",
+    "force_disagrees": "stopped: settled under a steady push, the measured Fz does not balance the "
+                       "reference, so its force scale (controller setting counts_per_n / "
+                       f"PEG_FCS_COUNTS_PER_N) or the sensor is wrong: measure the scale again in "
+                       f"commissioning mode ({_FORCE_UNITS})",
+    "off_target": "stopped: the move to the start pose ended away from the RESET target: check the "
+                  "taught hole frame (user frame 1) and tool 1, and that nothing blocks the move",
+    "servo_off": "stopped: the robot's servo power is off: switch it on at the pendant, then reset",
+    "alarm": "stopped: the robot controller has an alarm: read and clear it at the pendant, then reset",
+    "move": "could not start the move to the start pose: check that the robot is in remote mode and that "
+            "the start pose is reachable",
+}
+
+
+def fault_reason_of(st: State) -> Optional[str]:
+    """Why the reply ``st`` says the controller cannot go on, a name of
+    :data:`~peg_torchrl.robot.protocol.FAULT_REASONS`, or ``None``: a ``SENSOR_FAULT``
+    (its pose and wrench are not measurements) is ``sensor``; a FAULT names its ``detail``;
+    a servo power off or an alarm (which refuse RUN and RESET) is ``servo_off`` / ``alarm``."""
+    if st.status & Status.SENSOR_FAULT:
+        return "sensor"
+    if st.state == ControllerState.FAULT or st.status & Status.FAULT:
+        return fault_reason(st.detail)
+    if st.status & Status.SERVO_OFF:
+        return "servo_off"
+    if st.status & Status.ALARM:
+        return "alarm"
+    return None
+
+
+def fault_message(st: State) -> str:
+    """The one-line error the PC raises for the reply ``st`` (see :func:`fault_reason_of`):
+    what the controller did and what to check."""
+    reason = fault_reason_of(st)
+    advice = FAULT_ADVICE.get(reason)
+    if advice is None:
+        return f"the controller reports FAULT (reason {reason}): see the controller's log, then reset"
+    return f"the controller {advice}"
 
 
 def _percentile(values, q: float) -> Optional[float]:
@@ -163,6 +236,7 @@ class ControllerLink:
         self._key = None if self.config.auth_key_file is None else load_key(self.config.auth_key_file,
                                                                               "link.auth_key_file")
         self._session = 0  #: the controller's session number (from its answer to START_LINK)
+        self._warned_commissioning = False  #: COMMISSIONING is logged once per link
         self.reply_timeout_s = self.config.reply_timeout_s or REPLY_TIMEOUT_PERIODS * self.period_s
         self.watchdog_s = self.config.watchdog_periods * self.period_s
         self._spin_ns = int(self.config.reply_spin_s * 1e9)
@@ -465,6 +539,8 @@ class ControllerLink:
                 self.stats.rtt_ns.append(now - t_sent)
                 self._last_good_ns = now
                 self.last_state = st
+                if st.status & Status.COMMISSIONING and not self._warned_commissioning:
+                    self._warn_commissioning()
                 if self.stats.accepted % STEAL_SAMPLE_EVERY == 1:
                     self._steal_mark = (now, cpu_steal_s())
                 return st
@@ -479,6 +555,12 @@ class ControllerLink:
                     f"{silent:.1f} ms (watchdog {self.config.watchdog_periods} periods of "
                     f"{self.period_s * 1e3:g} ms); safe-stop sent. Link counters: "
                     f"{ {k: v for k, v in self.summary_counters().items() if v} }" + self._steal_note(now))
+
+    def _warn_commissioning(self) -> None:
+        self._warned_commissioning = True
+        log.warning("link: the controller %s:%d is in commissioning mode (COMMISSIONING): its force scale is "
+                    "provisional and the applied force is capped (%s); measure the scale before running "
+                    "episodes", self.host, self.port, _FORCE_UNITS)
 
     def _steal_note(self, now_ns: int) -> str:
         """A sentence on the CPU steal time since the last sample (a few replies before the
@@ -576,7 +658,8 @@ class ControllerLink:
                 self._check_authentication(st)
             if st is not None and st.status & Status.REFUSED:
                 # another sender's live session: it is ours once that sender has been silent
-                # for the watchdog time (a previous env of this process, a restarted PC)
+                # for the controller's session timeout (a previous env of this process, a
+                # restarted PC)
                 refused, st = st, None
                 time.sleep(self.period_s)
                 continue
@@ -587,7 +670,7 @@ class ControllerLink:
                 f"the controller {self.host}:{self.port} refused the link for "
                 f"{self.config.connect_timeout_s:g} s: a live session belongs to another sender (another "
                 "PC, or a process of this one still driving it); it is taken over only after that "
-                "sender has been silent for the watchdog time")
+                "sender has been silent for the controller's session timeout (2 s by default)")
         if st is None:
             raise ControllerUnreachable(
                 f"the controller {self.host}:{self.port} did not answer within "
@@ -598,6 +681,8 @@ class ControllerLink:
         self._last_good_ns = time.monotonic_ns()
         self.last_state = st
         self._session = st.session
+        if st.status & Status.COMMISSIONING and not self._warned_commissioning:
+            self._warn_commissioning()
         expected_us = int(round(self.period_s * 1e6))
         if st.period_us != expected_us:
             raise ControllerRefused(

@@ -103,7 +103,7 @@ class ControllerState(enum.IntEnum):
     RUNNING = 4  #: applying RUN commands
     WATCHDOG_HOLD = 5  #: no command for the watchdog time: holding, RUN refused until RESET
     SAFE_STOPPED = 6  #: safe-stop latched, RUN refused until RESET
-    FAULT = 7  #: controller fault (a physics failure in the emulator), RUN refused until RESET
+    FAULT = 7  #: controller fault (why: ``detail``, :data:`FAULT_REASONS`), RUN refused until RESET
 
 
 class Status(enum.IntFlag):
@@ -120,6 +120,23 @@ class Status(enum.IntFlag):
     AUTH_REQUIRED = 128  #: the controller takes only authenticated commands (a key is configured)
     AUTH_FAILED = 256  #: this START_LINK was refused: its authentication tag was missing or wrong
     CONFIG_REFUSED = 512  #: this CONFIGURE was refused: ``detail`` names the first bad setting
+    SENSOR_FAULT = 1024  #: this reply's pose and wrench are not measurements (zeros): the sensor failed
+    SERVO_OFF = 2048  #: the robot's servo power is off (RUN and RESET refused)
+    ALARM = 4096  #: the robot controller has an alarm (RUN and RESET refused)
+    COMMISSIONING = 8192  #: a provisional force scale: the applied force is capped (docs/controller.md)
+
+
+#: Why a controller is in FAULT, in code order: a FAULT reply's ``detail`` is the index
+#: (the C core's ``peg_fault``, ``controller/include/peg/core.h``); 0 ``none``.
+FAULT_REASONS = ("none", "workspace", "tilt", "measured_force", "measured_torque", "sensor", "platform",
+                 "reference", "impedance", "force_scale", "impedance_setting", "tool_frame",
+                 "force_disagrees", "off_target", "servo_off", "alarm", "move")
+
+
+def fault_reason(detail: int) -> str:
+    """The name of a FAULT's ``detail`` (:data:`FAULT_REASONS`); ``#<n>`` for a code this
+    side does not know."""
+    return FAULT_REASONS[detail] if 0 <= detail < len(FAULT_REASONS) else f"#{detail}"
 
 
 #: The settings a CONFIGURE carries, in order: the command's wrench slots 0-5, then its
@@ -190,7 +207,7 @@ class State:
     control period (µs), ``t_echo_ns`` the answered command's ``t_send_ns``, ``session`` the
     number the controller picked when it accepted the last START_LINK (0: none yet),
     ``detail`` the 1-based index in :data:`CONFIG_FIELDS` of the setting a refused CONFIGURE
-    got wrong (0 otherwise).
+    got wrong, in FAULT why (an index of :data:`FAULT_REASONS`), 0 otherwise.
     ``penetration_um`` is a simulation diagnostic (µm); a real controller sends 0.
     """
 
