@@ -512,6 +512,15 @@ def test_status_bits_are_the_c_headers_and_decode_takes_them():
     assert e.value.reason == "value"
 
 
+def test_the_protocol_doc_lists_every_status_bit_and_fault_reason():
+    doc = (ROOT / "docs" / "protocol.md").read_text()
+    bits = {(int(v), name) for v, name in re.findall(r"^\| \d+ \| (\d+) \| `(\w+)` \|", doc, re.M)}
+    assert bits == {(int(s), s.name) for s in Status if s}
+    table = doc.split("### FAULT reasons")[1].split("\n## ")[0]
+    rows = re.findall(r"^\| (\d+) \| `(\w+)` \|", table, re.M)
+    assert [(int(code), name) for code, name in rows] == list(enumerate(FAULT_REASONS))
+
+
 # --- the PC side: a fault's reason in one line ---------------------------------------------
 
 
