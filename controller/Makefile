@@ -44,14 +44,20 @@ $(BUILD)/peg-controller-sim: $(CORE) linux/sim_controller.c linux/sim_robot.c li
 	    -o $@ $(CORE) linux/sim_controller.c linux/sim_robot.c linux/sim_cell.c $(MUJOCO_LIB) -Wl,-rpath,$(MUJOCO_DIR) -lm
 
 # The YRC1000 application itself (motoplus/peg_motoplus.c, unchanged) on a fake MotoPlus
-# library whose robot is the MuJoCo model (peg-robot-emulator backend=motoplus).
+# library whose robot is the MuJoCo model (peg-robot-emulator backend=motoplus). The force
+# scale is given explicitly, as a user does after measuring it (docs/controller.md, "Force
+# units"); MOTOPLUS_SCALE= builds the application without one (it then refuses force
+# control), MOTOPLUS_DEFS adds settings (-DPEG_COMMISSIONING, -DPEG_IMP_M=..., ...).
+MOTOPLUS_SCALE ?= -DPEG_FCS_COUNTS_PER_N=100 -DPEG_FCS_COUNTS_PER_NM=1000
+MOTOPLUS_DEFS ?=
 motoplus-sim: $(BUILD)/peg-motoplus-sim
 
-$(BUILD)/peg-motoplus-sim: $(CORE) motoplus/peg_motoplus.c linux/fake_motoplus.c linux/sim_robot.c linux/sim_cell.c $(HEADERS) | $(BUILD)
+$(BUILD)/peg-motoplus-sim: $(CORE) motoplus/peg_motoplus.c motoplus/fake/motoPlus.h linux/fake_motoplus.c linux/sim_robot.c linux/sim_cell.c $(HEADERS) | $(BUILD)
 	@test -n "$(MUJOCO_LIB)" || { echo "set MUJOCO_DIR to the mujoco package (libmujoco.so.*, include/)"; exit 2; }
 	$(CC) $(WARN) $(CFLAGS) -O2 -Iinclude -Imotoplus/fake -Ilinux -isystem $(MUJOCO_DIR)/include \
-	    -DPEG_PC_ADDRESS=0x7F000001u -DPEG_MOTOPLUS_DIAGNOSTICS -o $@ $(CORE) motoplus/peg_motoplus.c \
-	    linux/fake_motoplus.c linux/sim_robot.c linux/sim_cell.c $(MUJOCO_LIB) -Wl,-rpath,$(MUJOCO_DIR) -lpthread -lm
+	    -DPEG_PC_ADDRESS=0x7F000001u -DPEG_MOTOPLUS_DIAGNOSTICS $(MOTOPLUS_SCALE) $(MOTOPLUS_DEFS) -o $@ \
+	    $(CORE) motoplus/peg_motoplus.c linux/fake_motoplus.c linux/sim_robot.c linux/sim_cell.c $(MUJOCO_LIB) \
+	    -Wl,-rpath,$(MUJOCO_DIR) -lpthread -lm
 
 # The core as a shared library with a C entry point for the Python property tests.
 harness: $(BUILD)/libpegharness.so
@@ -61,8 +67,14 @@ $(BUILD)/libpegharness.so: $(CORE) tests/harness.c $(HEADERS) | $(BUILD)
 
 # The MotoPlus application compiles with -Werror against the stand-in header (the SDK's
 # compiler and header are not here: docs/controller.md).
+# Built three ways: without a force scale (it refuses force control), with one, and in
+# commissioning mode (a provisional scale).
 motoplus-check: | $(BUILD)
 	$(CC) $(WARN) -Iinclude -Imotoplus/fake -c motoplus/peg_motoplus.c -o $(BUILD)/peg_motoplus.o
+	$(CC) $(WARN) -Iinclude -Imotoplus/fake -DPEG_FCS_COUNTS_PER_N=100 -DPEG_FCS_COUNTS_PER_NM=1000 \
+	    -c motoplus/peg_motoplus.c -o $(BUILD)/peg_motoplus_scaled.o
+	$(CC) $(WARN) -Iinclude -Imotoplus/fake -DPEG_FCS_COUNTS_PER_N=100 -DPEG_FCS_COUNTS_PER_NM=1000 \
+	    -DPEG_COMMISSIONING -c motoplus/peg_motoplus.c -o $(BUILD)/peg_motoplus_commissioning.o
 
 test: $(BUILD)/unit $(BUILD)/fuzz motoplus-check
 	$(BUILD)/unit tests/golden_packets.txt

@@ -885,6 +885,72 @@ static void test_force_scale(void)
     CHECK(c.state == PEG_RUNNING);
 }
 
+/* The orientation helpers of the MotoPlus layer: R = Rz(rz) Ry(ry) Rx(rx) (Yaskawa's MP_COORD
+ * angles), and the protocol's roll, pitch, yaw composed with the taught nominal tool. */
+static int near3(const double a[3], const double b[3], double tol)
+{
+    return fabs(a[0] - b[0]) <= tol && fabs(a[1] - b[1]) <= tol && fabs(a[2] - b[2]) <= tol;
+}
+
+static void test_orientation_helpers(void)
+{
+    static const double down[3] = {180.0, 0.0, 0.0};
+    static const double other[3] = {170.0, 8.0, -35.0};
+    double m[9], m2[9], back[3], tool[3], rel[3], a[3];
+    int i;
+    {
+        static const double e[3] = {30.0, -20.0, 45.0};
+        peg_rpy_to_matrix(e, m);
+        CHECK(fabs(m[6] - sin(20.0 * 3.14159265358979323846 / 180.0)) < 1e-12); /* -sin(ry) */
+        peg_matrix_to_rpy(m, back);
+        CHECK(near3(back, e, 1e-9));
+    }
+    {   /* no rotation from nominal: the tool is the nominal (rx 180 and -180 are one rotation) */
+        static const double zero[3] = {0.0, 0.0, 0.0};
+        peg_tool_from_relative(zero, down, tool);
+        CHECK(fabs(fabs(tool[0]) - 180.0) < 1e-9 && fabs(tool[1]) < 1e-9 && fabs(tool[2]) < 1e-9);
+    }
+    {   /* composed about the hole's (fixed) axes, not added: with the tool down, a roll of 5 is
+         * rx 185 = -175, a pitch of 5 is ry 5 and a yaw of 30 is rz 30; from another nominal
+         * the sum of the angles is not the composition */
+        static const double yaw[3] = {0.0, 0.0, 30.0}, roll[3] = {5.0, 0.0, 0.0}, pitch[3] = {0.0, 5.0, 0.0};
+        peg_tool_from_relative(yaw, down, tool);
+        CHECK(fabs(fabs(tool[0]) - 180.0) < 1e-9 && fabs(tool[1]) < 1e-9 && fabs(tool[2] - 30.0) < 1e-9);
+        peg_tool_from_relative(roll, down, tool);
+        CHECK(fabs(tool[0] + 175.0) < 1e-9 && fabs(tool[1]) < 1e-9 && fabs(tool[2]) < 1e-9);
+        peg_tool_from_relative(pitch, down, tool);
+        CHECK(fabs(fabs(tool[0]) - 180.0) < 1e-9 && fabs(tool[1] - 5.0) < 1e-9 && fabs(tool[2]) < 1e-9);
+        peg_tool_from_relative(roll, other, tool);
+        a[0] = other[0] + 5.0;
+        a[1] = other[1];
+        a[2] = other[2];
+        CHECK(!near3(tool, a, 1e-3));
+        peg_rpy_to_matrix(roll, m); /* R(roll) R(nominal) */
+        peg_rpy_to_matrix(other, m2);
+        peg_matrix_mul(m, m2, m2);
+        peg_matrix_to_rpy(m2, back);
+        CHECK(near3(back, tool, 1e-9));
+    }
+    for (i = 0; i < 50; i++) { /* the round trip over the RESET range (tilt 10 deg, yaw 90 deg) */
+        a[0] = -10.0 + 0.4 * i;
+        a[1] = 10.0 - 0.37 * i;
+        a[2] = -90.0 + 3.6 * i;
+        peg_tool_from_relative(a, down, tool);
+        peg_relative_from_tool(tool, down, rel);
+        CHECK(near3(rel, a, 1e-9));
+        peg_tool_from_relative(a, other, tool);
+        peg_relative_from_tool(tool, other, rel);
+        CHECK(near3(rel, a, 1e-9));
+    }
+    {   /* gimbal lock (ry 90): a rotation that gives the same matrix back */
+        static const double lock[3] = {20.0, 90.0, 10.0};
+        peg_rpy_to_matrix(lock, m);
+        peg_matrix_to_rpy(m, back);
+        peg_rpy_to_matrix(back, m2);
+        for (i = 0; i < 9; i++) CHECK(fabs(m[i] - m2[i]) < 1e-9);
+    }
+}
+
 int main(int argc, char **argv)
 {
     if (argc < 2) {
@@ -912,6 +978,7 @@ int main(int argc, char **argv)
     test_norm_clamp_and_zero_target();
     test_robot_status();
     test_force_scale();
+    test_orientation_helpers();
     printf("%d checks, %d failed\n", peg_checks, peg_failures);
     return peg_failures == 0 ? 0 : 1;
 }

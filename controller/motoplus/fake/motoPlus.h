@@ -1,7 +1,9 @@
 /* A stand-in for the MotoPlus SDK's motoPlus.h, written for this project from the API's
  * public declarations, so that motoplus/peg_motoplus.c compiles (and is checked with
- * -Werror) on a machine without the SDK. It declares only what that file uses; nothing here
- * is linked or run. The SDK's own header replaces it when building for the YRC1000. */
+ * -Werror) on a machine without the SDK. It declares only what that file uses, as public
+ * MotoPlus code declares and calls it (docs/controller.md names the source of each); the
+ * numeric values of enums and constants no public source gives are placeholders. The SDK's
+ * own header replaces it when building for the YRC1000. */
 #ifndef PEG_FAKE_MOTOPLUS_H
 #define PEG_FAKE_MOTOPLUS_H
 
@@ -12,12 +14,17 @@
 
 typedef int STATUS;
 typedef long LONG;
+typedef unsigned long ULONG;
 typedef unsigned short USHORT;
 typedef short SHORT;
+typedef unsigned char UCHAR;
 typedef unsigned int BITSTRING;
 typedef unsigned long CTRLG_T;
 typedef int (*FUNCPTR)(int, int, int, int, int, int, int, int, int, int);
 
+#define ERROR (-1)
+/* task priorities: an interpolation-clock task (mpClkAnnounce), the normal one */
+#define MP_PRI_IP_CLK_TAKE 1
 #define MP_PRI_TIME_NORMAL 3
 #define MP_STACK_SIZE 0x2000
 #define NO_WAIT 0
@@ -69,6 +76,28 @@ enum { FCS_BASE_TYPE, FCS_ROBO_TYPE, FCS_TOOL_TYPE, FCS_USER_TYPE, FCS_SENS_TYPE
 #define FCS_CART_AXES_MASK 0x3f
 #define E_FCS_SUCCESS 0
 
+/* variables (B, I, D, ...): type and index; the value for a write */
+enum { MP_RESTYPE_VAR_B = 1, MP_RESTYPE_VAR_I, MP_RESTYPE_VAR_D, MP_RESTYPE_VAR_R };
+typedef struct {
+    USHORT usType;
+    USHORT usIndex;
+} MP_VAR_INFO;
+typedef struct {
+    USHORT usType;
+    USHORT usIndex;
+    LONG ulValue;
+} MP_VAR_DATA;
+
+typedef struct {
+    ULONG ulAddr;
+} MP_IO_INFO;
+
+/* byte order (a no-op on a big-endian controller, a swap on the others) */
+#define mpHtons(x) htons(x)
+#define mpHtonl(x) htonl(x)
+#define mpNtohs(x) ntohs(x)
+#define mpNtohl(x) ntohl(x)
+
 int mpCreateTask(int priority, int stack_size, FUNCPTR entry, int a1, int a2, int a3, int a4, int a5, int a6,
                  int a7, int a8, int a9, int a10);
 int mpSocket(int domain, int type, int protocol);
@@ -78,7 +107,12 @@ int mpSendTo(int s, const char *buf, int len, int flags, struct sockaddr *to, in
 int mpSelect(int width, fd_set *read_fds, fd_set *write_fds, fd_set *except_fds, struct timeval *timeout);
 STATUS mpClose(int fd);
 int mpClkAnnounce(int clock);
-int mpGetRtc(void); /* ms since power-on */
+int mpGetRtc(void); /* the length of one system tick, ms (not a time) */
+ULONG tickGet(void); /* VxWorks tickLib: system ticks since boot (not in the SDK's header) */
+LONG mpGetVarData(MP_VAR_INFO *sData, LONG *rData, LONG num);
+LONG mpPutVarData(MP_VAR_DATA *sData, LONG num);
+LONG mpReadIO(MP_IO_INFO *sData, USHORT *rData, LONG num);
+int mpSetAlarm(short alm_code, char *alm_msg, UCHAR sub_code);
 LONG mpGetFBPulsePos(MP_CTRL_GRP_SEND_DATA *send, MP_FB_PULSE_POS_RSP_DATA *rsp);
 int mpConvFBPulseToPulse(unsigned int grp_no, long fbpulse[MP_GRP_AXES_NUM], long pulse[MP_GRP_AXES_NUM]);
 int mpConvPulseToAngle(unsigned int grp_no, long pulse[MP_GRP_AXES_NUM], long angle[MP_GRP_AXES_NUM]);
