@@ -150,6 +150,19 @@ static void euler_of_quat(const double q[4], double e_deg[3])
     e_deg[2] = atan2(m21, m11) * (180.0 / PI);
 }
 
+/* The model's hinge angles (hinge_x, then hinge_y, then hinge_z on one body: R = Rx Ry Rz)
+ * that give the rotation q. */
+static void hinges_of_quat(const double q[4], double h_deg[3])
+{
+    double w = q[0], x = q[1], y = q[2], z = q[3];
+    double m11 = 1.0 - 2.0 * (y * y + z * z), m12 = 2.0 * (x * y - w * z), m13 = 2.0 * (x * z + w * y);
+    double m23 = 2.0 * (y * z - w * x), m33 = 1.0 - 2.0 * (x * x + y * y);
+    double s = m13 > 1.0 ? 1.0 : (m13 < -1.0 ? -1.0 : m13);
+    h_deg[0] = atan2(-m23, m33) * (180.0 / PI);
+    h_deg[1] = asin(s) * (180.0 / PI);
+    h_deg[2] = atan2(-m12, m11) * (180.0 / PI);
+}
+
 static void quat_mul(const double a[4], const double b[4], double out[4])
 {
     double r[4];
@@ -601,7 +614,7 @@ static void place_on_segment(void)
     f = (double)seg.k / (double)seg.n;
     for (i = 0; i < 3; i++) pose[i] = seg.p0[i] + f * (seg.p1[i] - seg.p0[i]);
     slerp(seg.q0, seg.q1, f, q);
-    euler_of_quat(q, pose + 3);
+    hinges_of_quat(q, pose + 3);
     robot_place(&robot, pose); /* position control: the arm where the interpolation says */
     physics_failed = 0;
     if (seg.k >= seg.n) {

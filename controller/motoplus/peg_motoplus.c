@@ -11,7 +11,7 @@
  *      MotoROS2 reads) into peg_core_robot_status, the pose (feedback pulses -> joint angles
  *      -> tool pose) and the wrist force (mpFcsGetForceData), in the hole frame;
  *   3. answers a RUN once it has acted for PEG_REPLY_TICKS clocks, after the core's checks
- *      (peg_core_period_done runs on every clock under force control);
+ *      (peg_core_period_done, once per control period under force control);
  *   4. follows a RESET's move (a lift to the target's height first when below it, then a
  *      MOVL to the target); when it has arrived, starts impedance control and reports the
  *      pose read back (peg_core_move_done: READY only at the requested pose);
@@ -129,6 +129,7 @@ static ULONG last_tick = 0;        /* tickGet() at the last clock */
 static uint64_t ticks = 0;         /* system ticks since start (rollover-free) */
 static uint64_t clocks = 0;        /* interpolation clocks since start */
 static int impedance_on = 0;
+static uint64_t last_period_ns = 0; /* the last peg_core_period_done */
 static unsigned end_imp_calls = 0; /* mpFcsEndImp calls (the log's) */
 static int move_leg = 0;           /* 0: no move; 1: the lift; 2: to the target */
 static MP_COORD move_target;       /* the final leg's target (base frame, tool) */
@@ -415,6 +416,7 @@ static void follow_move(void)
         return;
     }
     impedance_on = 1;
+    last_period_ns = now_ns();
     log_line("peg: tick %lu: impedance on (mpFcsStartImp)\n", (unsigned long)ticks);
     if (sense(&sensors) != 0) {
         peg_core_fault(&core, PEG_FAULT_SENSOR);
@@ -616,8 +618,13 @@ static int peg_task(int a1, int a2, int a3, int a4, int a5, int a6, int a7, int 
         read_clock();
         read_status();
         (void)sense(&sensors);
-        if (peg_core_force_control(&core)) {
-            peg_core_period_done(&core, &sensors); /* the core's checks on every clock */
+        /* the core's checks (workspace, tilt, measured force, the force scale) once per
+         * control period under force control: the first clock a period after the last. Its
+         * settle test divides the tip's travel by the period, so a call every clock would
+         * read a speed too low by period / tick. */
+        if (peg_core_force_control(&core) && now_ns() - last_period_ns >= (uint64_t)core.cfg.period_us * 1000u) {
+            peg_core_period_done(&core, &sensors);
+            last_period_ns = now_ns();
         }
         follow_core();
         if (run_pending && ++run_ticks >= PEG_REPLY_TICKS) {
