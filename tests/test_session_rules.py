@@ -669,6 +669,30 @@ def test_a_controller_in_commissioning_mode_is_logged_once_per_link(caplog):
     assert len(said) == 2 and "force scale is provisional" in said[0]  # once for each of the two links
 
 
+def test_a_link_of_this_process_takes_over_an_idle_ones_session_not_a_running_ones(controller):
+    """The controller keeps a session for its 2 s timeout: a second link of the same process
+    (the trainer's evaluation env after its training env) closes the first one's session
+    when that one is idle (its episode held), and is refused while it drives one."""
+    loose = dict(realtime=False, watchdog_periods=100, reply_timeout_s=0.5)
+    first = ControllerLink(*controller.address, 0.01, LinkConfig(**loose))
+    second = ControllerLink(*controller.address, 0.01, LinkConfig(**loose, connect_timeout_s=0.3))
+    with first, second:
+        first.start()
+        first.exchange(Mode.RESET, start_pose=START)
+        first.exchange(Mode.RUN, (0, 0, -1.0, 0, 0, 0))
+        with pytest.raises(ControllerRefused, match="a live session belongs to another sender"):
+            second.start()  # the first one mid-episode
+        first.exchange(Mode.HOLD)  # its episode ended
+        t = time.monotonic()
+        assert not second.start().status & Status.REFUSED
+        assert time.monotonic() - t < 0.3 and not first.started
+        assert second.exchange(Mode.RESET, start_pose=START).state == ControllerState.READY
+        second.exchange(Mode.HOLD)
+        assert first.start().state == ControllerState.HOLDING and not second.started  # and back
+    if controller.emu is not None:
+        assert controller.emu.counts["stop_link"] >= 1
+
+
 def test_fault_message_of_an_unknown_reason():
     st = State(seq=1, echo_seq=1, state=ControllerState.FAULT, status=Status.FAULT, detail=200)
     assert fault_message(st) == ("the controller reports FAULT (reason #200): see the controller's log, "

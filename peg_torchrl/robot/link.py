@@ -40,6 +40,7 @@ import statistics
 import sys
 import threading
 import time
+import weakref
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Optional
@@ -69,6 +70,11 @@ from peg_torchrl.robot.protocol import (
 log = logging.getLogger("peg_torchrl.hardware.link")
 #: Accepted replies between two samples of the CPU steal time (a ~27 µs file read).
 STEAL_SAMPLE_EVERY = 10
+#: The link of this process that last opened a session with each controller (host, port):
+#: a new link to it closes that one's session first (the controller keeps a session its
+#: owner's until the session timeout, seconds, lapses).
+_LINKED: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
+_LINKED_LOCK = threading.Lock()
 
 
 class LinkError(RuntimeError):
@@ -237,6 +243,7 @@ class ControllerLink:
                                                                               "link.auth_key_file")
         self._session = 0  #: the controller's session number (from its answer to START_LINK)
         self._warned_commissioning = False  #: COMMISSIONING is logged once per link
+        self._last_mode: Optional[Mode] = None  #: of the last command sent (an idle link: HOLD, ...)
         self.reply_timeout_s = self.config.reply_timeout_s or REPLY_TIMEOUT_PERIODS * self.period_s
         self.watchdog_s = self.config.watchdog_periods * self.period_s
         self._spin_ns = int(self.config.reply_spin_s * 1e9)
@@ -310,6 +317,7 @@ class ControllerLink:
     # --- sending and receiving -------------------------------------------------------
     def _send(self, mode: Mode, wrench=ZERO6, start_pose=ZERO6) -> tuple[int, int]:
         self._seq = next_seq(self._seq)
+        self._last_mode = mode
         t = time.monotonic_ns()
         session = 0 if mode == Mode.START_LINK else self._session
         data = encode_command(Command(self._seq, mode, wrench, start_pose, t), self._key, session)
@@ -642,8 +650,38 @@ class ControllerLink:
         with self._lock:
             return self._start()
 
+    def _idle(self) -> bool:
+        """Whether this link drives no episode now: its last command held the robot (HOLD,
+        SAFE_STOP, STOP_LINK), or it has sent nothing for its watchdog time."""
+        if not self.started or self.sock is None:
+            return True
+        if self._last_mode in (Mode.HOLD, Mode.SAFE_STOP, Mode.STOP_LINK):
+            return True
+        return self._last_send_ns is None or time.monotonic_ns() - self._last_send_ns > self.watchdog_s * 1e9
+
+    def _hand_over(self) -> None:
+        """Another link of this process opens to the same controller while this one is idle:
+        close this one's session (STOP_LINK, once, without waiting), which the controller
+        would otherwise keep for its session timeout. Its next :meth:`start` links again."""
+        self._stop_pump()
+        with self._lock:
+            if self.sock is not None and self.started:
+                self._send(Mode.STOP_LINK)
+                log.debug("link: %s:%d handed over to another link of this process", self.host, self.port)
+            self.started = False
+
+    def _take_over(self) -> None:
+        """Close the session of an idle link of this process to the same controller (a
+        previous env's: the trainer's after its episodes, before its evaluation's)."""
+        with _LINKED_LOCK:
+            previous = _LINKED.get((self.host, self.port))
+            if previous is None or previous is self or not previous._idle():
+                return
+        previous._hand_over()
+
     def _start(self) -> State:
         self.open()
+        self._take_over()
         self._last_reply_seq = -1
         self._session = 0
         deadline = time.monotonic_ns() + int(self.config.connect_timeout_s * 1e9)
@@ -662,6 +700,7 @@ class ControllerLink:
                 # restarted PC)
                 refused, st = st, None
                 time.sleep(self.period_s)
+                self._take_over()  # this process's, once it is idle
                 continue
             if st is not None:
                 break
@@ -691,4 +730,6 @@ class ControllerLink:
         log.log(logging.DEBUG if self.started else logging.INFO, "link: connected to the controller %s:%d "
                 "from %s:%d", self.host, self.port, *self.local_address)
         self.started = True
+        with _LINKED_LOCK:
+            _LINKED[(self.host, self.port)] = self
         return st
