@@ -373,7 +373,9 @@ int main(int argc, char **argv)
                 }
                 sensors.fault = 0;
                 if (act == PEG_DO_MOVE) {
-                    peg_core_move_done(&core, sensors.pose); /* READY only at the target */
+                    double placed[6];
+                    robot_placed_pose(&robot, placed);
+                    peg_core_move_done(&core, placed); /* READY only at the target */
                 } else if (act == PEG_DO_RUN) {
                     if (failed) {
                         peg_core_fault(&core, PEG_FAULT_PLATFORM);

@@ -150,6 +150,16 @@ void robot_place(sim_robot *r, const double commanded[6])
     forward_without_actuation(r);
 }
 
+void robot_placed_pose(const sim_robot *r, double pose[6])
+{
+    int i;
+    robot_pose(r, pose);
+    for (i = 0; i < 3; i++) pose[3 + i] = r->d->qpos[r->qpos[3 + i]] * (180.0 / PI);
+    if (r->cell != NULL) {
+        for (i = 0; i < 6; i++) pose[i] -= r->cell->hole[i];
+    }
+}
+
 int robot_period(sim_robot *r, const double w[6])
 {
     return robot_steps(r, w, r->substeps);

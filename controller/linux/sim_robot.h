@@ -38,6 +38,11 @@ void robot_place(sim_robot *r, const double pose[6]);
 /* Pose (mm, deg), wrist wrench (N, N m) and penetration (µm) now: one reading of the sensors
  * (with a cell, their errors; once per control period). */
 void robot_sense(sim_robot *r, peg_sensors *s);
+/* Where a placement put the peg, in the terms robot_place takes its target: the tip's x, y, z
+ * (mm) and the three hinges' angles (deg), which robot_place sets from roll, pitch, yaw (the
+ * model's convention; the sensed angles are the tip frame's Rz Ry Rx angles, which differ
+ * from them at second order). With a cell, in its estimated hole frame. */
+void robot_placed_pose(const sim_robot *r, double pose[6]);
 void robot_set_wrench(sim_robot *r, const double w[6]);
 /* n substeps with the applied wrench w; 1 when the physics failed. */
 int robot_steps(sim_robot *r, const double w[6], int n);
