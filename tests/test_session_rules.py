@@ -16,6 +16,7 @@ import contextlib
 import logging
 import math
 import re
+import shutil
 import socket
 import threading
 import time
@@ -53,8 +54,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TASK = TaskConfig.from_overrides(clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5)
 START = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 KEY = bytes(range(32))
+needs_toolchain = pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
+                                     reason="the compiled controller needs make and a C compiler")
 #: The backends the packet-level tests run against.
-BACKENDS = ["python"]
+BACKENDS = ["python", pytest.param("c", marks=needs_toolchain)]
 #: How long a sender waits for a reply that must come, and for one that must not.
 ANSWER_S, SILENCE_S = 2.0, 0.15
 TORQUE_MAX_NM = 5.0  # the emulator's default robot_max_torque_nm
@@ -97,8 +100,14 @@ def start_controller(request, tmp_path):
                 path.write_text(key.hex())
                 path.chmod(0o600)
                 settings["auth_key_file"] = str(path)
-            if backend != "python":  # pragma: no cover - a backend listed in BACKENDS later
-                raise NotImplementedError(backend)
+            if backend == "c":  # the compiled controller, in its own process
+                from realtime_peers import emulator_process
+
+                EmulatorConfig(port=0, **settings)  # the same settings are refused the same way
+                args = ["backend=c", "clearance_um=50", "task.geometry.hole_depth_mm=3",
+                        "task.episode.time_limit_s=2.5", *(f"{k}={v}" for k, v in settings.items())]
+                peer = stack.enter_context(emulator_process(*args))
+                return Controller("127.0.0.1", peer.port, backend=backend, key=key)
             emu = stack.enter_context(RobotEmulator(TASK, EmulatorConfig(port=0, **settings)))
             return Controller(*emu.address, backend=backend, emu=emu, key=key)
 
