@@ -220,15 +220,17 @@ def _hydra_command(prog: str, config_name: str, check: Callable, app: Callable,
 def user_errors(*more: type) -> tuple:
     """The errors of the user's input a command reports in one line (and ``more``): with
     them a robot that does not answer when ``env=hardware`` opens the link (its message
-    names the address and what to start there)."""
+    names the address and what to start there), and a controller that refuses it (its
+    message names the setting or the fault: a missing force scale, a RESET target outside
+    its box, another sender's live session)."""
     from peg_torchrl.artifacts.checkpoint import CheckpointError
     from peg_torchrl.artifacts.loading import PolicyLoadError
     from peg_torchrl.conf_snapshot import StaleSnapshotError
     from peg_torchrl.data.store import DemoDataError
-    from peg_torchrl.robot.link import ControllerUnreachable
+    from peg_torchrl.robot.link import ControllerRefused, ControllerUnreachable
 
     return (config_checks.ConfigError, CheckpointError, PolicyLoadError, DemoDataError, StaleSnapshotError,
-            CommandError, ControllerUnreachable, *more)
+            CommandError, ControllerUnreachable, ControllerRefused, *more)
 
 
 def _holds_only_hydra_files(run_dir: Path) -> bool:
