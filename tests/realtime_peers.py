@@ -125,6 +125,28 @@ def emulator_process(*overrides: str):
                  re.compile(r"listening on 127\.0\.0\.1:(\d+)"))
 
 
+_MODELS: dict = {}
+
+
+def compiled_controller_process(task, config, *extra: str):
+    """The compiled controller's binary itself (what ``peg-robot-emulator backend=c`` runs,
+    without the Python process around it) for ``task`` and the EmulatorConfig ``config``,
+    with ``extra`` arguments (``--counts-per-n 0``); built once, each task's model written
+    once per test session. After the ``with``, ``stdout`` holds its counters."""
+    import tempfile
+
+    from peg_torchrl import compiled_controller
+
+    key = repr(task)
+    if key not in _MODELS:
+        binary = compiled_controller.build("c")
+        path = Path(tempfile.mkdtemp(prefix="peg-test-model-")) / "task.mjb"
+        _MODELS[key] = binary, compiled_controller.write_model(task, path)
+    binary, model = _MODELS[key]
+    args = compiled_controller.command(binary, model, task, config)
+    return _peer([*args, *extra], re.compile(r"listening on 127\.0\.0\.1:(\d+)"))
+
+
 def fake_controller_process(delay_s: float = 0.0, silent_after: int = 0):
     """Answers every command with a RUNNING state, ``delay_s`` after it arrived; with
     ``silent_after``, it answers that many and then none (it prints ``safe_stop <ns>`` for

@@ -322,40 +322,27 @@ def test_a_controller_without_a_force_scale_refuses_force_control_and_peg_eval_s
     peg-eval exits 2 with one line naming the setting, no traceback, nothing moved."""
     import os
     import re
-    import select
-    import signal
     import sys
 
+    from realtime_peers import compiled_controller_process
     from test_hardware_cli import ENV_ARGS
 
-    from peg_torchrl import compiled_controller
     from peg_torchrl.emulator import EmulatorConfig
     from peg_torchrl.envs.config import SimTaskConfig
 
-    task = SimTaskConfig.from_overrides(clearance_um=50.0, hole_depth_mm=3.0, time_limit_s=2.5)
-    binary = compiled_controller.build("c")
-    model = compiled_controller.write_model(task, tmp_path / "task.mjb")
-    args = compiled_controller.command(binary, model, task, EmulatorConfig(port=0, watchdog_periods=100))
-    proc = subprocess.Popen([*args, "--counts-per-n", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    try:
-        ready, _, _ = select.select([proc.stdout], [], [], 30.0)
-        match = re.search(r"listening on 127\.0\.0\.1:(\d+)", proc.stdout.readline() if ready else "")
-        assert match, proc.stderr.read() if proc.poll() is not None else "no listening line"
-        port = int(match.group(1))
-        run = subprocess.run([str(Path(sys.executable).parent / "peg-eval"), *ENV_ARGS, f"env.port={port}",
-                              "env.link.realtime=false", "policy=scripted", "n_episodes=1",
-                              f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True,
-                             timeout=240, cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "egl"})
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=10)
+    task = SimTaskConfig.from_overrides(base=task_config())
+    with compiled_controller_process(task, EmulatorConfig(port=0, watchdog_periods=100),
+                                     "--counts-per-n", "0") as ctl:
+        run = subprocess.run([str(Path(sys.executable).parent / "peg-eval"), *ENV_ARGS,
+                              f"env.port={ctl.port}", "env.link.realtime=false", "policy=scripted",
+                              "n_episodes=1", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True,
+                             text=True, timeout=240, cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "egl"})
     assert run.returncode == 2, run.stdout[-2000:] + run.stderr[-3000:]
     assert "Traceback" not in run.stdout + run.stderr
     assert len(run.stderr.strip().splitlines()) == 1, run.stderr
     assert re.fullmatch(r"peg-eval: .*force scale is not set.*counts_per_n.*PEG_FCS_COUNTS_PER_N.*\n",
                         run.stderr), run.stderr
-    assert "'run':" not in out and "max applied norms 0 N" in out  # no RUN taken, nothing applied
+    assert "'run':" not in ctl.stdout and "max applied norms 0 N" in ctl.stdout  # no RUN, nothing applied
 
 
 # --- the YRC1000 application itself, on the fake MotoPlus library (backend=motoplus) -------------

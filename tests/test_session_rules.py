@@ -101,12 +101,13 @@ def start_controller(request, tmp_path):
                 path.chmod(0o600)
                 settings["auth_key_file"] = str(path)
             if backend == "c":  # the compiled controller, in its own process
-                from realtime_peers import emulator_process
+                from realtime_peers import compiled_controller_process
 
-                EmulatorConfig(port=0, **settings)  # the same settings are refused the same way
-                args = ["backend=c", "clearance_um=50", "task.geometry.hole_depth_mm=3",
-                        "task.episode.time_limit_s=2.5", *(f"{k}={v}" for k, v in settings.items())]
-                peer = stack.enter_context(emulator_process(*args))
+                from peg_torchrl.envs.config import SimTaskConfig
+
+                config = EmulatorConfig(port=0, **settings)  # refused as the emulator refuses it
+                task = SimTaskConfig.from_overrides(base=TASK)
+                peer = stack.enter_context(compiled_controller_process(task, config))
                 return Controller("127.0.0.1", peer.port, backend=backend, key=key)
             emu = stack.enter_context(RobotEmulator(TASK, EmulatorConfig(port=0, **settings)))
             return Controller(*emu.address, backend=backend, emu=emu, key=key)
