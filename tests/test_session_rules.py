@@ -393,10 +393,16 @@ def test_no_run_applies_more_than_the_rated_force_norm_sweep(controller, senders
     owner.ready()
     for wrench in DIAGONALS:
         check_norms(owner, wrench, controller.backend)
+    check_applied_norms(controller)
+    if controller.emu is not None:
+        assert controller.emu.max_applied_force_norm_n > 70.0  # the sweep reached the limit
+
+
+def check_applied_norms(controller: Controller) -> None:
+    """The Python emulator's record of every applied wrench: within the rated norms."""
     if controller.emu is not None:
         assert controller.emu.max_applied_force_norm_n <= GP8_RATED_FORCE_N * (1 + 1e-12)
         assert controller.emu.max_applied_torque_norm_nm <= TORQUE_MAX_NM * (1 + 1e-12)
-        assert controller.emu.max_applied_force_norm_n > 70.0  # the sweep reached the limit
 
 
 component = st.floats(-400.0, 400.0, allow_nan=False)
@@ -411,9 +417,7 @@ def test_no_packet_sequence_applies_more_than_the_rated_norms(controller, sender
     owner.ready()
     for wrench in sequence:
         check_norms(owner, wrench, controller.backend)
-    if controller.emu is not None:
-        assert controller.emu.max_applied_force_norm_n <= GP8_RATED_FORCE_N * (1 + 1e-12)
-        assert controller.emu.max_applied_torque_norm_nm <= TORQUE_MAX_NM * (1 + 1e-12)
+    check_applied_norms(controller)
 
 
 # --- T5: the RESET target's orientation --------------------------------------------------

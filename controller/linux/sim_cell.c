@@ -2,6 +2,8 @@
 
 #include "sim_cell.h"
 
+#include "peg/units.h"
+
 #include <math.h>
 #include <stddef.h>
 #include <stdio.h>
@@ -183,21 +185,6 @@ void cell_close(sim_cell *c)
     c->nfield = 0;
 }
 
-static void rotation(const double rpy_deg[3], double r[9])
-{
-    double ro = rpy_deg[0] * (PI / 180.0), p = rpy_deg[1] * (PI / 180.0), y = rpy_deg[2] * (PI / 180.0);
-    double cr = cos(ro), sr = sin(ro), cp = cos(p), sp = sin(p), cy = cos(y), sy = sin(y);
-    r[0] = cy * cp;
-    r[1] = cy * sp * sr - sy * cr;
-    r[2] = cy * sp * cr + sy * sr;
-    r[3] = sy * cp;
-    r[4] = sy * sp * sr + cy * cr;
-    r[5] = sy * sp * cr - cy * sr;
-    r[6] = -sp;
-    r[7] = cp * sr;
-    r[8] = cp * cr;
-}
-
 void cell_start(sim_cell *c, mjModel *m, uint64_t episode, const double start[6], double true_start[6])
 {
     uint64_t key = cell_episode_key(c->seed, episode);
@@ -218,7 +205,7 @@ void cell_start(sim_cell *c, mjModel *m, uint64_t episode, const double start[6]
         c->hole[3 + i] = z[10 + i] * c->hole_angle_error_deg;
     }
     c->compensation = z[6] * c->compensation_error_n;
-    rotation(c->hole + 3, c->rot);
+    peg_rpy_to_matrix(c->hole + 3, c->rot); /* R = Rz Ry Rx, as the Python cell builds it */
     memset(c->drift, 0, sizeof c->drift);
     memset(c->queue, 0, sizeof c->queue);
     c->commands = 0;
