@@ -89,6 +89,10 @@ SECTIONS = ("rtt", "idle", "loss", "cut", "fuzz", "flood-pc", "flood-controller"
 TARGET_STOP_MS = 31.0  # 3 periods + 1 ms
 #: Link settings of every real-time case here (--reply-spin, --hold-periods, --thread-priority).
 LINK_OPTIONS: dict = {}
+#: A section's link reaches the emulator through its own proxy: a new sender, refused until the
+#: previous section's session lapses (its STOP_LINK may be lost or never sent after a cut), so
+#: it waits past the emulator's 2 s session timeout before it gives up.
+NEW_SENDER_CONNECT_S = 3.0
 START = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
 PUSH = (0.0, 0.0, -5.0, 0.0, 0.0, 0.0)
 
@@ -503,7 +507,8 @@ def episodes_under_loss(port: int, loss: float, n_episodes: int, seed: int) -> d
     faults = FaultConfig(drop=loss)
     with FaultProxy(("127.0.0.1", port), to_controller=faults, to_pc=faults, seed=seed) as proxy:
         env = make_hardware_env(seed, host="127.0.0.1", port=proxy.address[1], **TASK,
-                                link={"realtime": True}, safety={"max_down_force_n": LIMIT_N})
+                                link={"realtime": True, "connect_timeout_s": NEW_SENDER_CONNECT_S},
+                                safety={"max_down_force_n": LIMIT_N})
         base = env.base_env
         policy = ScriptedExpert(seed=seed).as_module()
         completed = success = lost = lost_controller = 0
@@ -544,7 +549,7 @@ def cut_to_stop(port: int, n_cuts: int, seed: int) -> dict:
     delays = []
     with FaultProxy(("127.0.0.1", port), seed=seed) as proxy:
         env = make_hardware_env(seed, host="127.0.0.1", port=proxy.address[1], **TASK,
-                                link={"realtime": True})
+                                link={"realtime": True, "connect_timeout_s": NEW_SENDER_CONNECT_S})
         policy = ScriptedExpert(seed=seed).as_module()
         for _ in range(n_cuts):
             proxy.restore()
@@ -572,7 +577,8 @@ def fuzz(port: int, n: int, seed: int) -> dict:
     rng = random.Random(seed)
     with FaultProxy(("127.0.0.1", port), seed=seed) as proxy:
         env = make_hardware_env(seed, host="127.0.0.1", port=proxy.address[1], **TASK,
-                                link={"realtime": False, "watchdog_periods": 100, "reply_timeout_s": 0.5})
+                                link={"realtime": False, "watchdog_periods": 100, "reply_timeout_s": 0.5,
+                                      "connect_timeout_s": NEW_SENDER_CONNECT_S})
         base = env.base_env
         policy = ScriptedExpert(seed=seed).as_module()
         td = env.reset()
