@@ -64,14 +64,6 @@ def test_peg_eval_runs_and_writes_json(tmp_path):
     assert env["clearance_um"] is None
 
 
-def test_peg_eval_rejects_unknown_policy(tmp_path):
-    cmd = [sys.executable, "-c", "from peg_torchrl.cli import eval_main; eval_main()",
-           "policy=clever", "n_episodes=1", f"hydra.run.dir={tmp_path}"]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert out.returncode != 0
-    assert "policy='clever' is invalid" in out.stderr
-
-
 def test_wilson_interval_against_hand_computed_values():
     # 8/10 at 95 %: centre (0.8 + 1.9208/10) / 1.38415, half-width 0.2367...
     lo, hi = wilson_interval(8, 10)

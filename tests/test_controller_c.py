@@ -2,6 +2,7 @@
 and a bounded fuzz run pass under AddressSanitizer and UndefinedBehaviorSanitizer; the
 golden packets it checks are the Python protocol's own."""
 
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -316,32 +317,33 @@ def test_peg_eval_peg_collect_and_a_gail_smoke_run_against_the_compiled_controll
 
 
 @needs_toolchain
-def test_a_controller_without_a_force_scale_refuses_force_control_and_peg_eval_says_so_in_one_line(tmp_path):
+def test_a_controller_without_a_force_scale_refuses_force_control_and_the_pc_says_so_in_one_line(
+        tmp_path, capsys):
     """The compiled controller started without a force scale (--counts-per-n 0, a robot
-    before commissioning): its answer to RESET is FAULT with the reason force_scale, and
-    peg-eval exits 2 with one line naming the setting, no traceback, nothing moved."""
-    import os
-    import re
-    import sys
-
+    before commissioning): the env's reset raises ControllerRefused naming the setting, which
+    a command (``cli.reported``, what peg-eval, peg-collect and peg-train run in) prints as
+    one line with exit status 2; no RUN is taken, nothing is applied."""
     from realtime_peers import compiled_controller_process
-    from test_hardware_cli import ENV_ARGS
 
+    from peg_torchrl import cli
     from peg_torchrl.emulator import EmulatorConfig
     from peg_torchrl.envs.config import SimTaskConfig
+    from peg_torchrl.envs.hardware import make_hardware_env
 
     task = SimTaskConfig.from_overrides(base=task_config())
     with compiled_controller_process(task, EmulatorConfig(port=0, watchdog_periods=100),
                                      "--counts-per-n", "0") as ctl:
-        run = subprocess.run([str(Path(sys.executable).parent / "peg-eval"), *ENV_ARGS,
-                              f"env.port={ctl.port}", "env.link.realtime=false", "policy=scripted",
-                              "n_episodes=1", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True,
-                             text=True, timeout=240, cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "egl"})
-    assert run.returncode == 2, run.stdout[-2000:] + run.stderr[-3000:]
-    assert "Traceback" not in run.stdout + run.stderr
-    assert len(run.stderr.strip().splitlines()) == 1, run.stderr
-    assert re.fullmatch(r"peg-eval: .*force scale is not set.*counts_per_n.*PEG_FCS_COUNTS_PER_N.*\n",
-                        run.stderr), run.stderr
+        env = make_hardware_env(0, host="127.0.0.1", port=ctl.port, task=task_config(), link=LOOSE)
+        try:
+            with pytest.raises(SystemExit) as exit_info, cli.reported("peg-eval", tmp_path / "run"):
+                env.reset()
+        finally:
+            env.close()
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    line = r"peg-eval: .*force scale is not set.*counts_per_n.*PEG_FCS_COUNTS_PER_N.*\n"
+    assert re.fullmatch(line, err), err
     assert "'run':" not in ctl.stdout and "max applied norms 0 N" in ctl.stdout  # no RUN, nothing applied
 
 

@@ -161,6 +161,7 @@ def test_policy_settings_are_adopted_when_not_set(run_dir, tmp_path):
 
 
 @pytest.mark.parametrize("overrides, match", [
+    (["policy=clever"], "policy='clever' is invalid"),
     (["policy=push", "checkpoint=x"], "give one of them"),
     (["policy=checkpoint"], "policy=checkpoint needs checkpoint=PATH"),
     (["compare_untrained=true"], "compare_untrained=true needs checkpoint=PATH"),

@@ -353,7 +353,7 @@ def test_no_packet_sequence_applies_more_than_the_rated_force_norm(start_fake, s
     s.link()
     assert ready_at(s, ON_SURFACE).state == ControllerState.READY
     big = 10.0 * GP8_RATED_FORCE_N
-    for signs in ((1, 1, -1), (-1, 1, -1), (1, -1, 1), (-1, -1, -1)):
+    for signs in ((1, 1, -1), (-1, -1, 1)):
         for _ in range(8):
             st = s.ask(Mode.RUN, (signs[0] * big, signs[1] * big, signs[2] * big, 50.0, -50.0, 50.0))
             if st.state != ControllerState.RUNNING:

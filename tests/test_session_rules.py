@@ -413,6 +413,10 @@ wrenches = st.tuples(component, component, component, torque_component, torque_c
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(sequence=st.lists(wrenches, min_size=1, max_size=4))
 def test_no_packet_sequence_applies_more_than_the_rated_norms(controller, senders, sequence):
+    """Random RUN sequences (the compiled core's own clamp is proven over any sequence through
+    ctypes in test_safety_properties.py; its process gets the sweep above)."""
+    if controller.backend != "python":
+        pytest.skip("the compiled core: hypothesis through ctypes (test_safety_properties.py)")
     owner = controller.__dict__.setdefault("owner", senders(controller))  # one owner for every example
     owner.ready()
     for wrench in sequence:
