@@ -179,11 +179,14 @@ def test_readme_headless_commands_run_at_smoke_size(tmp_path):
     readme = [argv for name, argv in ALL if name == "README.md"]
     quick_start = ROOT / "README.md"
     assert "peg-train resume=outputs/train/latest" in quick_start.read_text()
-    ran = []
+    ran, smokes = [], []
     for argv in readme:
         smoke = smoke_size(argv)
         if smoke is None or smoke == ["peg-train"] or smoke[0] == "peg-robot-emulator":
             continue  # the quick start's full-size run is the main job itself, not a test
+        if smoke in smokes:
+            continue  # two commands of the README at one smoke size: run once
+        smokes.append(smoke)
         out = _run(smoke, tmp_path)
         assert out.returncode == 0, f"{' '.join(smoke)}\n{out.stdout[-1500:]}\n{out.stderr[-3000:]}"
         noise = [line for line in (out.stdout + out.stderr).splitlines() if NOISE.search(line)]
