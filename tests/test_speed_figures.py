@@ -123,12 +123,20 @@ def test_train_profile_writes_each_runs_times(monkeypatch, tmp_path, capsys):
 
 
 def test_train_profile_writes_a_real_runs_times(monkeypatch, tmp_path, capfd):
-    """A smoke run, profiled in a process of its own (--workers), its figures as printed."""
+    """A smoke run, profiled in a process of its own (--workers), its figures as printed; its
+    report accounts for the whole run (every category reached, little left unattributed: a
+    renamed function the benchmark patches would fall through to "other")."""
     monkeypatch.chdir(tmp_path)
-    argv = ["--quick", "--workers", "1", "--", "algo.episodes=1", "eval.episodes=1", "n_demos=2",
-            f"demos.path={tmp_path / 'demos'}", "plots=false"]
+    argv = ["--quick", "--workers", "1", "--json", str(tmp_path / "profile.json"), "--", "algo.episodes=1",
+            "eval.episodes=1", "n_demos=2", f"demos.path={tmp_path / 'demos'}", "plots=false"]
     fig = run_with_figure(monkeypatch, tmp_path, "train_profile", argv)
     out = capfd.readouterr().out
+    (report,) = json.loads((tmp_path / "profile.json").read_text())
+    for category in ("physics", "task Python", "TorchRL env, transforms, rollout", "policy inference",
+                     "PPO update", "discriminator", "held-out evaluation", "checkpoint and log I/O", "setup"):
+        assert report["seconds"][category] > 0, category
+    assert report["seconds"]["other"] < 0.1 * report["wall_s"]
+    assert "physics" in out and "wall / physics" in out
     (run,) = fig["values"]["runs"]
     assert run["overrides"][0] == "experiment=smoke" and run["overrides"][-1] == "env.workers=1"
     assert run["workers"] == 1 and run["eval_episodes"] == 1 and run["control_steps"] >= 2 * 250
