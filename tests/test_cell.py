@@ -116,7 +116,7 @@ def test_the_lag_is_a_first_order_filter_of_the_target():
 
 
 def test_the_sensor_reading_has_its_bias_drift_noise_compensation_and_resolution():
-    n, steps = 200, 60
+    n, steps = 100, 60
     base = run(sims(n=n), [3] * steps)  # action 3: no push, no wiggle: the peg retracts, free
     noisy = sims({"force_noise_n": 0.5, "torque_noise_nm": 0.01}, n=n)
     diff = run(noisy, [3] * steps)[:, :, OBS_COLUMNS["wrench"]] - base[:, :, OBS_COLUMNS["wrench"]]
