@@ -33,14 +33,26 @@ def test_the_environment_names_versions_commit_code_and_machine():
 
 
 def test_the_float_platform_names_the_kernels_not_the_marketing_name(monkeypatch):
-    """One CPU name, another vector unit: another key (whatever this machine is)."""
+    """Made-up /proc/cpuinfo lines, whatever this machine is: another marketing name with the
+    same vendor and kernels gives the same key, and other kernels under one name another."""
     import torch
 
-    name, here = cpu_model(), float_platform()
-    assert f"torch {torch.backends.cpu.get_cpu_capability()}" in here
-    other = "AVX2" if torch.backends.cpu.get_cpu_capability() != "AVX2" else "AVX512"
-    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: other)
-    assert cpu_model() == name and float_platform() != here and f"torch {other}" in float_platform()
+    from peg_torchrl import provenance
+
+    def cpu(name: str, vendor: str = "GenuineIntel"):
+        fields = {"model name": name, "vendor_id": vendor}
+        monkeypatch.setattr(provenance, "_cpuinfo", lambda field: fields.get(field))
+
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: "AVX512")
+    cpu("Intel(R) Xeon(R) Gold 6338")
+    first = float_platform()
+    assert "GenuineIntel, torch AVX512" in first and "Xeon" not in first
+    cpu("Intel(R) Xeon(R) Processor")
+    assert cpu_model() == "Intel(R) Xeon(R) Processor" and float_platform() == first
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: "AVX2")
+    assert float_platform() != first and "torch AVX2" in float_platform()
+    cpu("Intel(R) Xeon(R) Processor", vendor="AuthenticAMD")
+    assert "AuthenticAMD, torch AVX2" in float_platform()
 
 
 def _copy(tmp_path):
