@@ -333,11 +333,6 @@ int mpSelect(int width, fd_set *read_fds, fd_set *write_fds, fd_set *except_fds,
     return select(width, read_fds, write_fds, except_fds, timeout);
 }
 
-STATUS mpClose(int fd)
-{
-    return close(fd);
-}
-
 /* --- variables ------------------------------------------------------------------------------- */
 static void load_vars(void)
 {

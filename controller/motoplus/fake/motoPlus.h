@@ -105,7 +105,6 @@ int mpBind(int s, struct sockaddr *name, int namelen);
 int mpRecvFrom(int s, char *buf, int len, int flags, struct sockaddr *from, int *fromlen);
 int mpSendTo(int s, const char *buf, int len, int flags, struct sockaddr *to, int tolen);
 int mpSelect(int width, fd_set *read_fds, fd_set *write_fds, fd_set *except_fds, struct timeval *timeout);
-STATUS mpClose(int fd);
 int mpClkAnnounce(int clock);
 int mpGetRtc(void); /* the length of one system tick, ms (not a time) */
 ULONG tickGet(void); /* VxWorks tickLib: system ticks since boot (not in the SDK's header) */
