@@ -596,17 +596,17 @@ class RobotEmulator(Serving):
 
     def _reply(self, cmd: Command, addr, extra: Status = Status.NONE, detail: int = 0) -> None:
         self._seq = next_seq(self._seq)
-        pose, wrench = self._reading
-        values = [*pose, *wrench, *self._reference, self.task.penetration_um]
-        if not all(math.isfinite(v) for v in values):  # a failed simulation: report a fault
-            values = [v if math.isfinite(v) else 0.0 for v in values]
+        pose, wrench = self._reading  # finite (_read sent zeros for a failed reading)
+        penetration = self.task.penetration_um  # the reference is a clamped, decoded command: finite
+        if not math.isfinite(penetration):  # a failed simulation: report a fault
+            penetration = 0.0
             self._fault(_FAULT_PLATFORM)
         if self.state == ControllerState.FAULT and not detail:
             detail = self.fault
         st = State(seq=self._seq, echo_seq=cmd.seq, state=self.state, status=self._status() | extra,
-                   pose=values[:6], wrench=values[6:12], applied_wrench=values[12:18],
+                   pose=pose, wrench=wrench, applied_wrench=self._reference,
                    period_us=self.period_us, time_ns=int(round(self.steps * self.period_s * 1e9)),
-                   t_send_ns=time.monotonic_ns(), t_echo_ns=cmd.t_send_ns, penetration_um=values[18],
+                   t_send_ns=time.monotonic_ns(), t_echo_ns=cmd.t_send_ns, penetration_um=penetration,
                    session=self.session, detail=detail)
         if self._delay_ns:
             self._wait_until(self._arrived_ns + self._delay_ns)
